@@ -1,6 +1,6 @@
 """The navigation filter against ground truth on a 3-minute scripted SITL flight at up to 10 m/s.
 
-    python bench/bench_ins.py [--seed 1] [--flights 1]
+    python bench/bench_ins.py [--seed 1] [--flights 10]
 
 Full MuJoCo SITL with the default sensor noise, the autopilot flying on its own estimate (the default
 state source). Script: ground alignment, GUIDED takeoff to 10 m, a box of 80 m legs at WPNAV_SPEED 10 m/s
@@ -10,7 +10,14 @@ instant: horizontal and vertical position RMS, velocity RMS, roll/pitch and yaw 
 delayed filter state (position + velocity, 6 dof, and with the attitude, 9 dof) against the chi-square
 95 % band of that mean; and the cost of ``InertialNav.update`` beside that of the whole
 ``Simulation.step`` (both timed with perf_counter on this machine, in this run). Each beside its goal.
-``--flights N`` pools N flights (seeds seed … seed+N-1), a Monte-Carlo check of the NEES.
+
+The flight is flown ``--flights`` times (default 10) with the sensor noise of seeds seed … seed+N-1: a
+Monte-Carlo run, because NEES is an ensemble statistic. Within one 3-minute flight the position error is
+dominated by the GPS's 60-s correlated error and by the random walk of integrated GPS-velocity noise, so
+one flight holds only a few independent samples of it and its time-averaged NEES scatters by a factor of
+two between seeds (single flights give 4 to 11 for 6 dof). Every flight's figures are printed, then the
+pooled ones, which the goals judge; the NEES band is given for the sample count as if independent and for
+the effective count (autocorrelation-corrected), the honest one.
 
 Frames: the estimate is NED from the estimator origin (the first GPS fix, taken as the vehicle's position
 at that fix: the boot position), the truth NED from home (the boot position). They are compared directly,
@@ -110,7 +117,8 @@ class Flight:
             t_h, q_h, v_h, p_h, P = ins.horizon_state()
             if t_h in self._truth_at:
                 p_t, v_t, q_t = self._truth_at[t_h]
-                att = quat_to_rotvec(quat_multiply(q_t, quat_conjugate(np.array(q_h))))   # q_true = exp(δθ) ⊗ q
+                # estimate − truth throughout (as for position and velocity): q_est = exp(e) ⊗ q_true
+                att = quat_to_rotvec(quat_multiply(np.array(q_h), quat_conjugate(q_t)))
                 e = np.concatenate([np.array(p_h) - p_t, np.array(v_h) - v_t, att])
                 idx = [POS, POS + 1, POS + 2, VEL, VEL + 1, VEL + 2, TH, TH + 1, TH + 2]
                 S = P[np.ix_(idx, idx)]
@@ -183,7 +191,7 @@ def sensor_drift(r: np.ndarray, home_alt_m: float) -> tuple[float, float, float]
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--flights", type=int, default=1, help="Monte-Carlo: this many flights, seeds seed, seed+1, ...")
+    ap.add_argument("--flights", type=int, default=10, help="Monte-Carlo: this many flights, seeds seed, seed+1, ...")
     args = ap.parse_args()
     seeds = list(range(args.seed, args.seed + args.flights))
     flights, step_s, steps = [], 0.0, 0

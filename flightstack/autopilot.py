@@ -99,6 +99,7 @@ class Autopilot:
         self._battery_crit_s = 0.0
         self._battery_level = 0          # 0 ok, 1 low failsafe taken, 2 critical failsafe taken
         self._ekf_failsafe = False
+        self._yaw_resets_seen = 0
         self._nav_dt_s = 1.0 / NAV_RATE_HZ
         params.on_change(self._on_param_change)
 
@@ -107,7 +108,13 @@ class Autopilot:
         dt_s = 0.0 if self._last_step_us is None else (sample.t_us - self._last_step_us) * 1e-6
         self._last_step_us = self.t_us = sample.t_us
         self.health.update(sample)
+        self.estimator.in_air = self.armed and not self.land_detector.landed
         self.state = state = self.estimator.update(sample)
+        if self.estimator.yaw_resets != self._yaw_resets_seen:
+            if self.estimator.yaw_resets > self._yaw_resets_seen:
+                self.events.emit(self.t_us, Severity.WARNING,
+                                 "EKF yaw reset from GPS: compass inconsistent, not used until landed")
+            self._yaw_resets_seen = self.estimator.yaw_resets
         if self._last_nav_us is None or sample.t_us - self._last_nav_us >= 1e6 / NAV_RATE_HZ - 1:
             nav_dt = self._nav_dt_s if self._last_nav_us is None else (sample.t_us - self._last_nav_us) * 1e-6
             self._last_nav_us = sample.t_us

@@ -12,7 +12,8 @@ from pathlib import Path
 from flightstack.frames import quat_to_euler
 from flightstack.mavlink.signing import load_signing_key
 from sitl.demo import HoverDemo
-from sitl.simulation import DEFAULT_HOME, SimConfig, Simulation, WindConfig
+from sitl.home import DEFAULT_HOME
+from sitl.simulation import SimConfig, Simulation, WindConfig
 
 
 def config_from_args(args: argparse.Namespace) -> SimConfig:

@@ -35,13 +35,13 @@ from flightstack.logs.flight_log import FlightLogWriter
 from flightstack.params import ParamStore, default_store
 from flightstack.sensor_sample import SensorSample
 from sitl.battery import Battery
+from sitl.home import DEFAULT_HOME
 from sitl.quad_mujoco import QuadMujoco
 from sitl.sensor_suite import SensorConfig, SensorSuite
 from sitl.truth_estimator import TruthEstimator
 from sitl.vehicle import TruthState, Vehicle
 from sitl.wind import Wind
 
-DEFAULT_HOME = (47.397742, 8.545594, 488.0)   # PX4 SITL's default home (Zurich), alt AMSL m
 PACE_CHECK_US = 10_000                         # how often (sim time) the pacer compares clocks
 
 

@@ -18,6 +18,8 @@ class TruthEstimator:
     converged = True
     healthy = True
     position_valid = True
+    in_air = False
+    yaw_resets = 0
 
     def __init__(self, truth: Callable[[], TruthState], home: tuple[float, float, float]):
         self.truth = truth

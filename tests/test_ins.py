@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from flightstack.estimation.delay_buffer import DelayBuffer
-from flightstack.estimation.eskf import POS, ErrorStateEkf
+from flightstack.estimation.eskf import G0, GB, N_STATES, POS, ErrorStateEkf
 from flightstack.estimation.health import EstimatorFlags, InsStatus
 from flightstack.estimation.ins import InertialNav
 from flightstack.estimation.ins_params import INS_PARAMS
@@ -53,7 +53,7 @@ def test_parameters_are_declared_for_the_table():
         assert d.doc
     assert store["EK_MAG_DEC"] == 3.0
     assert store["EK_GPS_DELAY"] == 0.15
-    assert store["EK_PRED_RATE"] == 100.0
+    assert store["EK_PRED_RATE"] == 80.0
     assert store.definition("EK_GYR_NSE").unit == "rad/s/sqrt(Hz)"
 
 
@@ -84,20 +84,22 @@ def test_alignment_recovers_attitude_from_gravity_and_field():
         assert yaw_from_mag(*m, r_est, p_est, dec) == pytest.approx(yaw, abs=1e-9)
 
 
-def test_heading_jacobian_is_the_euler_yaw_derivative():
+def test_heading_jacobian_is_the_derivative_of_the_innovation_on_the_attitude_error():
+    """The compass innovation for a true attitude exp(δθ) ⊗ q_est, differentiated numerically: the heading
+    of the tilt-compensated field depends on tilt errors too (gain tan(inclination))."""
     rng = np.random.default_rng(4)
+    field_ned = np.array([0.2, 0.01, 0.43])
     for _ in range(20):
         roll, pitch, yaw = rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), rng.uniform(-3.0, 3.0)
-        R = quat_to_dcm(quat_from_euler(roll, pitch, yaw))
-        m_body = R.T @ np.array([0.2, 0.01, 0.43])
-        _, hx, hy, hz, _ = heading_innovation(R.tolist(), *m_body, 0.0)
+        R_est = quat_to_dcm(quat_from_euler(roll, pitch, yaw))
+        _, hx, hy, hz, _ = heading_innovation(R_est.tolist(), *(R_est.T @ field_ned), 0.0)
         eps = 1e-6
         for axis, h in zip(range(3), (hx, hy, hz)):
             d = np.zeros(3)
             d[axis] = eps
-            R_pert = Rotation.from_rotvec(d).as_matrix() @ R       # global error: exp(δθ) ⊗ q
-            yaw_pert = math.atan2(R_pert[1, 0], R_pert[0, 0])
-            assert (yaw_pert - yaw + math.pi) % (2 * math.pi) - math.pi == pytest.approx(h * eps, abs=1e-10)
+            R_true = Rotation.from_rotvec(d).as_matrix() @ R_est        # global error: exp(δθ) ⊗ q
+            innov = heading_innovation(R_est.tolist(), *(R_true.T @ field_ned), math.atan2(0.01, 0.2))[0]
+            assert innov == pytest.approx(h * eps, abs=1e-10)
 
 
 def test_output_predictor_integrates_rotation_and_acceleration():
@@ -147,11 +149,13 @@ def test_delay_buffer_releases_records_at_the_horizon():
 def test_reset_state_keeps_the_covariance_positive_definite():
     ekf = ErrorStateEkf()
     rng = np.random.default_rng(5)
-    a = rng.standard_normal((19, 19))
-    ekf.kf.P = a @ a.T + 0.1 * np.eye(19)
-    ekf.reset_state(POS, ((16, -1.0),), 0.01)
+    a = rng.standard_normal((N_STATES, N_STATES))
+    ekf.kf.P = a @ a.T + 0.1 * np.eye(N_STATES)
+    ekf.reset_state(POS, ((GB, -1.0), (G0, 1.0)), 0.01)
     assert np.linalg.eigvalsh(ekf.kf.P).min() > 0.0
-    assert ekf.kf.P[POS, 16] == pytest.approx(-ekf.kf.P[16, 16])
+    P = ekf.kf.P
+    assert P[POS, GB] == pytest.approx(P[G0, GB] - P[GB, GB])
+    assert P[POS, POS] == pytest.approx(P[GB, GB] + P[G0, G0] - 2 * P[GB, G0] + 0.01)
 
 
 # ------------------------------------------------------------------------------------------ scenarios
@@ -225,8 +229,9 @@ def test_status_report(nominal):
     assert isinstance(status, InsStatus)
     assert status.terrain_alt_variance == 0.0
     assert set(status.test_ratio) == set(status.rejected) == set(status.since_fused_s) == {
-        "gps_pos", "gps_hgt", "gps_vel", "baro", "mag"}
-    assert all(s < 0.5 for s in status.since_fused_s.values())
+        "gps_pos", "gps_hgt", "gps_vel", "baro", "mag", "tas", "beta"}
+    assert all(status.since_fused_s[s] < 0.5 for s in ("gps_pos", "gps_hgt", "gps_vel", "baro", "mag"))
+    assert status.since_fused_s["tas"] == math.inf and status.wind_ne_mps is None      # no pitot on a quad
     assert max(status.velocity_variance, status.pos_horiz_variance, status.pos_vert_variance,
                status.compass_variance) < 1.0
     assert status.pos_sd_m[0] < 0.3 and status.yaw_sd_rad < math.radians(2.0)

@@ -140,21 +140,28 @@ def test_compass_heading_bias_of_30deg_in_flight_is_not_absorbed_into_attitude()
 
 
 
-@pytest.mark.xfail(strict=True, reason="known limitation: a compass biased from power-on is aligned to; the white-noise "
-                   "compass model leaves yaw overconfident (~0.2 deg), so in accelerating flight the error goes into "
-                   "roll and the accelerometer bias and GPS is rejected (EKF failsafe) instead of yaw being corrected; "
-                   "needs an emergency yaw estimator (EKF-GSF as in EKF3/EKF2) or a compass heading-bias state")
-def test_compass_heading_bias_of_30deg_from_boot_is_not_absorbed_into_roll_and_pitch():
+def test_compass_heading_bias_of_30deg_from_boot_is_caught_by_the_gps_yaw_estimator():
+    """Aligned to a compass 30° off: the compass-free yaw estimator (EKF-GSF) sees the truth once the
+    vehicle accelerates, the filter's yaw is reset onto it, the compass is dropped for the flight, and the
+    tilt the wrong yaw had pushed into roll and pitch is worked off."""
     with make_sim(seed=25) as sim:
         sim.sensors.mag.inject_heading_bias_deg(30.0)
         fly_to_hover(sim, settle_s=1.0)
-        ap = sim.autopilot
+        ap, ins = sim.autopilot, sim.autopilot.estimator
         start = ap.state.pos_ned_m.copy()
         legs = []
-        for north, east in ((15.0, 0.0), (15.0, 15.0)):
+        for north, east in ((15.0, 0.0), (15.0, 15.0), (0.0, 15.0), (0.0, 0.0)):
             assert ap.goto(start + np.array([north, east, 0.0]), speed_mps=5.0).ok
             legs.append(track(sim, 5.0))
         err = np.concatenate([x.euler_err_deg for x in legs])
-        print(f"\ncompass 30 deg off from boot: max roll/pitch error {np.abs(err[:, :2]).max():.2f} deg")
-        assert np.abs(err[:, :2]).max() < 1.0
-        assert ap.mode == CopterMode.GUIDED
+        last = legs[-1].euler_err_deg[-250:]                            # the last 2 s
+        print(f"\ncompass 30 deg off from boot: yaw resets {ins.yaw_resets}; max roll/pitch error "
+              f"{np.abs(err[:, :2]).max():.2f} deg, in the last 2 s {np.abs(last[:, :2]).max():.2f} deg; "
+              f"yaw error in the last 2 s {np.abs(last[:, 2]).max():.2f} deg; horizontal error in the last leg "
+              f"{legs[-1].horizontal_error_m().max():.2f} m")
+        assert ins.yaw_resets == 1 and ins.mag_inhibited
+        assert any("EKF yaw reset" in e.text for e in ap.events.history)
+        assert np.abs(err[:, :2]).max() < 5.0
+        assert np.abs(last[:, :2]).max() < 1.5 and np.abs(last[:, 2]).max() < 2.0
+        assert legs[-1].horizontal_error_m().max() < 2.0       # the GPS error against the datum, after the reset
+        assert ap.mode == CopterMode.GUIDED and ins.healthy

@@ -124,7 +124,8 @@ def test_flood_while_hovering_keeps_the_hover_and_the_answers():
         rate = sent[0] / wall
         links = sitl.endpoint.links
         assert rate > 4500, rate
-        assert max(abs(a - HOVER_M) for a in alts) < 0.3
+        assert max(abs(a - alts[0]) for a in alts) < 0.3      # the hover is undisturbed (the height above
+        assert abs(alts[0] - HOVER_M) < 0.6                   # home itself carries the estimate's error)
         assert unanswered == 0 and statistics.median(latencies) < 0.05, (unanswered, latencies)
         assert (sitl.sim.t_us - sim0) * 1e-6 > 0.8 * wall                 # the loop kept (near) wall-clock pace
         assert sum(lk.rx_bad for lk in links) > 1000 and sum(lk.rx_unknown for lk in links) > 500

@@ -1,9 +1,10 @@
 """Error-state EKF core of the navigation filter: nominal strapdown state plus a filterpy error filter.
 
 Nominal state (Python floats): attitude quaternion FRD→NED (scalar last), NED velocity and position,
-gyro and accelerometer biases (body FRD), barometer offset, GPS correlated position error (NED).
-The 19-element error state ``δx = (δθ, δv, δp, δb_g, δb_a, δb_baro, δb_gps)`` (``δθ`` a NED rotation
-vector, ``q_true = exp(δθ) ⊗ q``) lives in a :class:`filterpy.kalman.KalmanFilter`: its ``predict`` runs
+gyro and accelerometer biases (body FRD), barometer offset, GPS correlated position error (NED), that
+error at the origin fix (NED, constant: the datum's own error), horizontal wind (NE).
+The 24-element error state ``δx = (δθ, δv, δp, δb_g, δb_a, δb_baro, δb_gps, δb_gps0, δw)`` (``δθ`` a NED
+rotation vector, ``q_true = exp(δθ) ⊗ q``) lives in a :class:`filterpy.kalman.KalmanFilter`: its ``predict`` runs
 ``P = F P Fᵀ + Q`` every step and its ``update`` the gain and Joseph-form covariance of the GPS vector
 updates (the 50 Hz scalar baro and compass updates use the same algebra on the sparse row, for speed);
 after each update the error estimate is injected into the nominal state and zeroed (Solà, "Quaternion
@@ -11,12 +12,17 @@ kinematics for the error-state Kalman filter", 2017, §7).
 
 Measurement models (innovation = measured − predicted):
 
-* GPS position  ``z = p + b_gps``,   GPS velocity ``z = v``
+* GPS position  ``z = p + b_gps − b_gps0`` (relative to the origin fix),   GPS velocity ``z = v``
 * baro height   ``z = −p_down + b_baro``
-* compass yaw   ``z = yaw`` (Euler Z-Y-X), see :func:`nav_math.heading_innovation`
+* compass       heading of the field rotated into NED, see :func:`nav_math.heading_innovation`
+* airspeed      ``z = |v − w|`` (true airspeed; no vertical wind), see :mod:`.airspeed_fusion`
 
 The GPS error is first-order Gauss-Markov (time constant EK_GPSB_TAU), like the u-blox receiver's
-slowly wandering position error; the baro offset is a random walk.
+slowly wandering position error. Positions are relative to the first fix, whose own error ``b_gps0`` is
+part of the datum: the GPS position error relative to the datum, ``b_gps − b_gps0``, starts at zero and
+grows to twice the receiver error's variance, which a single Gauss-Markov state cannot represent. The
+baro offset and the wind are random walks (the wind's noise is zero until airspeed fusion starts: on a
+multirotor the wind states stay inert).
 """
 
 from __future__ import annotations
@@ -31,8 +37,8 @@ from scipy.linalg.blas import dger
 
 from flightstack.frames import GRAVITY_MPS2
 
-N_STATES = 19
-TH, VEL, POS, BG, BA, BB, GB = 0, 3, 6, 9, 12, 15, 16
+N_STATES = 24
+TH, VEL, POS, BG, BA, BB, GB, G0, WIND = 0, 3, 6, 9, 12, 15, 16, 19, 22
 
 
 def _block_index(row: int, col: int) -> list[int]:
@@ -49,7 +55,7 @@ class ErrorStateEkf:
     """Strapdown propagation on accumulated IMU deltas; covariance prediction and vector updates
     through filterpy, scalar updates on the sparse measurement row (:meth:`fuse_scalar`)."""
 
-    __slots__ = ("q", "v", "p", "bg", "ba", "bb", "gb", "accel_ned", "kf", "_F", "_Q", "_q_diag_rate",
+    __slots__ = ("q", "v", "p", "bg", "ba", "bb", "gb", "g0", "wind", "accel_ned", "kf", "_F", "_Q", "_q_diag_rate",
                  "_gb_decay_rate", "_cached_dt", "_eye3", "_decay", "_F_flat", "_h")
 
     def __init__(self) -> None:
@@ -77,13 +83,17 @@ class ErrorStateEkf:
         self.ba = [0.0, 0.0, 0.0]
         self.bb = baro_offset_m
         self.gb = [0.0, 0.0, 0.0]
+        self.g0 = [0.0, 0.0, 0.0]
+        self.wind = [0.0, 0.0]
         self.accel_ned = [0.0, 0.0, 0.0]      # mean kinematic acceleration over the last step
         self.kf.x = np.zeros(N_STATES)
         self.kf.P = np.diag(np.asarray(sd, dtype=float) ** 2)
 
     def set_noise(self, gyro_nsd: float, accel_nsd: float, gyro_bias_nsd: float, accel_bias_nsd: float,
-                  baro_bias_nsd: float, gps_err_sd_h: float, gps_err_sd_v: float, gps_err_tau_s: float) -> None:
-        """Process-noise densities (continuous, per √Hz) and the GPS error's Gauss-Markov figures."""
+                  baro_bias_nsd: float, gps_err_sd_h: float, gps_err_sd_v: float, gps_err_tau_s: float,
+                  wind_nsd: float = 0.0) -> None:
+        """Process-noise densities (continuous, per √Hz), the GPS error's Gauss-Markov figures and the
+        wind's random-walk density (0: wind states inert)."""
         rate = self._q_diag_rate
         rate[TH:TH + 3] = gyro_nsd ** 2
         rate[VEL:VEL + 3] = accel_nsd ** 2
@@ -93,6 +103,7 @@ class ErrorStateEkf:
         # Gauss-Markov: db = -b/τ dt + w, stationary variance σ² → driving density 2σ²/τ
         rate[GB:GB + 2] = 2.0 * gps_err_sd_h ** 2 / gps_err_tau_s
         rate[GB + 2] = 2.0 * gps_err_sd_v ** 2 / gps_err_tau_s
+        rate[WIND:WIND + 2] = wind_nsd ** 2
         self._gb_decay_rate = 1.0 / gps_err_tau_s
         self._cached_dt = -1.0
 
@@ -184,11 +195,12 @@ class ErrorStateEkf:
             s += c * pl[j]
         return pht, pl, sqrt(s)
 
-    def unit_row_variances(self, index: tuple[np.ndarray, tuple[int, ...]], r_var: list[float]) -> list[float]:
-        """Diagonal of ``H P Hᵀ + R`` for an H whose entries are 0 or 1, from :func:`unit_rows_index` (the
-        same sum, term for term, as ``einsum("ij,jk,ik->i", H, P, H)``, without its 19×19 passes)."""
-        flat_index, ends = index
-        e = self.kf.P.take(flat_index).tolist()
+    def unit_row_variances(self, index: tuple[np.ndarray, np.ndarray, tuple[int, ...]],
+                           r_var: list[float]) -> list[float]:
+        """Diagonal of ``H P Hᵀ + R`` for an H whose entries are 0 or ±1, from :func:`unit_rows_index` (the
+        same sum, term for term, as ``einsum("ij,jk,ik->i", H, P, H)``, without its 24×24 passes)."""
+        flat_index, signs, ends = index
+        e = (self.kf.P.take(flat_index) * signs).tolist()
         out = []
         k = 0
         for end, r in zip(ends, r_var):
@@ -203,7 +215,7 @@ class ErrorStateEkf:
         """Kalman update for one scalar reading, from :meth:`scalar_innovation_sd`'s output.
 
         filterpy's ``KalmanFilter.update`` is bypassed here, for speed only: for a scalar reading it
-        builds a dense H, inverts a 1×1 S, forms four 19×19 products for the Joseph form and copies x, P
+        builds a dense H, inverts a 1×1 S, forms four 24×24 products for the Joseph form and copies x, P
         and z — about 35 µs, more than the whole per-cycle budget, at 100 compass and baro fusions per
         second. The same algebra on the sparse row (K = P hᵀ / S, P −= K S Kᵀ as an in-place BLAS rank-1
         update; P is symmetric, so its C-ordered buffer is also the Fortran-ordered one) costs ~8 µs.
@@ -218,12 +230,14 @@ class ErrorStateEkf:
 
     def inject(self, dx: list[float], scale: float = 1.0) -> None:
         """Add an error-state correction ``scale · dx`` to the nominal state."""
-        (d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11, d12, d13, d14, d15, d16, d17, d18) = dx
+        (d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11, d12, d13, d14, d15, d16, d17, d18,
+         d19, d20, d21, d22, d23) = dx
         if scale != 1.0:
             k = scale
             d0, d1, d2, d3, d4, d5, d6 = d0 * k, d1 * k, d2 * k, d3 * k, d4 * k, d5 * k, d6 * k
             d7, d8, d9, d10, d11, d12 = d7 * k, d8 * k, d9 * k, d10 * k, d11 * k, d12 * k
             d13, d14, d15, d16, d17, d18 = d13 * k, d14 * k, d15 * k, d16 * k, d17 * k, d18 * k
+            d19, d20, d21, d22, d23 = d19 * k, d20 * k, d21 * k, d22 * k, d23 * k
         self.q = rotvec_mul_quat(d0, d1, d2, self.q)
         vn, ve, vd = self.v
         pn, pe, pd = self.p
@@ -236,6 +250,10 @@ class ErrorStateEkf:
         self.ba = [ax + d12, ay + d13, az + d14]
         self.bb += d15
         self.gb = [bn + d16, be + d17, bd + d18]
+        g0 = self.g0
+        self.g0 = [g0[0] + d19, g0[1] + d20, g0[2] + d21]
+        w = self.wind
+        self.wind = [w[0] + d22, w[1] + d23]
 
     def reset_state(self, i: int, coeffs: tuple[tuple[int, float], ...], r_var: float) -> None:
         """Covariance after state ``i`` is reset onto a measurement, so that its error becomes
@@ -259,14 +277,17 @@ class ErrorStateEkf:
         return math.isfinite(sum(d) + sum(self.q) + sum(self.v) + sum(self.p)) and min(d) >= 0.0
 
 
-def unit_rows_index(rows: tuple[tuple[int, ...], ...]) -> tuple[np.ndarray, tuple[int, ...]]:
-    """For :meth:`ErrorStateEkf.unit_row_variances`: each row of H as its columns holding a 1; returns the
-    flat indices into P of every (j, k) pair of a row's columns, row-major, and where each row ends."""
-    flat, ends = [], []
-    for cols in rows:
-        flat += [j * N_STATES + k for j in cols for k in cols]
+def unit_rows_index(rows: tuple[tuple[tuple[int, float], ...], ...]
+                    ) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
+    """For :meth:`ErrorStateEkf.unit_row_variances`: each row of H as its (column, ±1) entries; returns the
+    flat indices into P of every (j, k) pair of a row's columns, row-major, their sign products, and where
+    each row ends."""
+    flat, signs, ends = [], [], []
+    for row in rows:
+        flat += [j * N_STATES + k for j, _ in row for k, _ in row]
+        signs += [c * d for _, c in row for _, d in row]
         ends.append(len(flat))
-    return np.array(flat), tuple(ends)
+    return np.array(flat), np.array(signs), tuple(ends)
 
 
 def dcm(x: float, y: float, z: float, w: float) -> list[list[float]]:

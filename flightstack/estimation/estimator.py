@@ -13,6 +13,8 @@ class Estimator(Protocol):
     converged: bool                             # ready for arming
     healthy: bool                               # False → estimator failsafe
     position_valid: bool                        # horizontal position usable for position control
+    in_air: bool                                # written by the autopilot each cycle: armed and not landed
+    yaw_resets: int                             # emergency yaw resets this flight (a new one: an event)
 
     def update(self, sample: SensorSample) -> VehicleState:
         """Fuse one control cycle's sensor data; return the state estimate at ``sample.t_us``."""

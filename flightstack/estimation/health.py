@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import IntFlag
 
-SENSORS = ("gps_pos", "gps_hgt", "gps_vel", "baro", "mag")
+SENSORS = ("gps_pos", "gps_hgt", "gps_vel", "baro", "mag", "tas", "beta")
 
 
 class EstimatorFlags(IntFlag):
@@ -77,6 +77,7 @@ class InsStatus:
     pos_vert_variance: float
     compass_variance: float
     terrain_alt_variance: float
+    airspeed_variance: float
     test_ratio: dict[str, float] = field(default_factory=dict)     # per sensor, last reading
     rejected: dict[str, int] = field(default_factory=dict)         # per sensor, since reset
     since_fused_s: dict[str, float] = field(default_factory=dict)  # per sensor (inf: never)
@@ -87,6 +88,7 @@ class InsStatus:
     gyro_bias_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     accel_bias_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     baro_offset_m: float = 0.0      # barometric height minus height above the origin
+    wind_ne_mps: tuple[float, float] | None = None   # estimated wind (None: no airspeed fused yet)
 
 
 def estimator_flags(attitude: bool, vel_horiz: bool, vel_vert: bool, pos_horiz: bool, pos_vert: bool,

@@ -1,4 +1,4 @@
-"""Inertial navigation filter: GPS/baro/compass-aided strapdown INS on an error-state EKF (filterpy).
+"""Inertial navigation filter: GPS/baro/compass/airspeed-aided strapdown INS on an error-state EKF (filterpy).
 
 One :meth:`InertialNav.update` per control cycle (400 Hz IMU). The pipeline, after ArduPilot EKF3 and
 PX4 EKF2:
@@ -7,25 +7,29 @@ PX4 EKF2:
    compass (tilt-compensated yaw, corrected by EK_MAG_DEC) for EK_ALIGN_TIME; then start the filter.
 2. **Output predictor** — every IMU sample, bias-corrected, advances the state that is returned
    (:mod:`.output_predictor`); it is pulled onto the delayed filter at each filter step.
-3. **Fusion horizon** — IMU samples are summed into delta angles/velocities at EK_PRED_RATE (100 Hz) and
+3. **Fusion horizon** — IMU samples are summed into delta angles/velocities at EK_PRED_RATE (80 Hz, as EKF3's ~83 Hz) and
    queued with the output snapshot of that instant (:mod:`.delay_buffer`); the filter consumes them
    EK_GPS_DELAY behind the newest sample, so a GPS fix is fused against the state at its time of
-   validity. Baro and compass readings wait in the same way and are fused at their own time.
-4. **Filter step** — covariance prediction (filterpy), then the readings due at the horizon: baro height
-   and compass yaw as scalar updates, a GPS fix as one filterpy vector update (:mod:`.eskf`). Each
-   reading is tested against its innovation variance (EK_*_GATE standard deviations) and rejected
-   readings are counted; a stream rejected for EK_RETRY_S is reset onto (GPS position, velocity and
-   height, baro offset). The compass only ever corrects yaw, and is never reset onto.
-5. **Health** — :meth:`InertialNav.status` reports test ratios, rejections, timeouts and the MAVLink
+   validity. Baro, compass and airspeed readings wait in the same way and are fused at their own time.
+4. **Filter step** — covariance prediction (filterpy), then the readings due at the horizon: baro height,
+   compass heading and (fixed wing, in flight) true airspeed as scalar updates, a GPS fix as one filterpy
+   vector update (:mod:`.eskf`). Each reading is tested against its innovation variance (EK_*_GATE
+   standard deviations) and rejected readings are counted; a stream rejected for EK_RETRY_S is reset
+   onto (GPS position, velocity and height, baro offset). The compass is never reset onto. The first
+   airspeed fusion starts the wind states.
+5. **Emergency yaw** — a compass-free yaw estimator (:mod:`.yaw_gsf`, EKF-GSF) runs beside the filter on
+   the same deltas and GPS velocity in flight; when it is confident and the filter's yaw disagrees, the
+   yaw is reset onto it and the compass dropped for the flight (:meth:`InertialNav._check_yaw`).
+6. **Health** — :meth:`InertialNav.status` reports test ratios, rejections, timeouts and the MAVLink
    estimator flags (:mod:`.health`).
 
 Positions are NED metres relative to :attr:`InertialNav.origin`, the first good 3-D GPS fix, taken as where
-the vehicle was at that fix (on the ground: the boot position; the fix's own correlated error is learnt as
-the GPS error state, not moved into the position). Before it, the filter holds a zero position (PX4's
-"fake position" fusion) so attitude and velocity stay bounded.
+the vehicle was at that fix (on the ground: the boot position; the fix's own correlated error is part of
+the datum, a state of its own). Before it, the filter holds a zero position (PX4's "fake position"
+fusion) so attitude and velocity stay bounded.
 
-An airspeed update for the fixed wing fits the same pattern: one more row, ``z = |v − wind|`` in
-:meth:`InertialNav._step` (with wind states); not implemented yet.
+The autopilot writes :attr:`InertialNav.in_air` every cycle (armed and not landed): the yaw estimator and
+airspeed fusion run only in flight.
 """
 
 from __future__ import annotations
@@ -35,11 +39,14 @@ import math
 import numpy as np
 
 from flightstack.estimation.delay_buffer import DelayBuffer
-from flightstack.estimation.eskf import BA, BB, BG, GB, N_STATES, POS, TH, VEL, ErrorStateEkf, dcm, unit_rows_index
+from flightstack.estimation.eskf import (BA, BB, BG, G0, GB, N_STATES, POS, TH, VEL, WIND, ErrorStateEkf, dcm,
+                                         rotvec_mul_quat, unit_rows_index)
 from flightstack.estimation.health import SENSORS, FusionStats, InsStatus, estimator_flags
-from flightstack.estimation.nav_math import heading_innovation, isa_height_m, tilt_from_accel, yaw_from_mag
+from flightstack.estimation.nav_math import (heading_innovation, isa_height_m, tilt_from_accel, true_airspeed_mps,
+                                             wrap_pi, yaw_from_mag)
 from flightstack.estimation.output_predictor import OutputPredictor
-from flightstack.frames import GRAVITY_MPS2, geodetic_to_ned, quat_from_euler
+from flightstack.estimation.yaw_gsf import YawGsf
+from flightstack.frames import GRAVITY_MPS2, geodetic_to_ned, quat_from_euler, quat_to_euler
 from flightstack.params import ParamStore
 from flightstack.sensor_sample import GpsSample, SensorSample
 from flightstack.vehicle_state import VehicleState
@@ -50,19 +57,24 @@ GPS_FIX_3D = 3
 AIDING_GAP_S = 1.0            # a GPS fusion after a longer gap restarts the "continuously aided" clock
 FAKE_POS_EVERY = 5            # filter steps between zero-position fusions before the origin is known
 MAX_MAG_PITCH_SIN = 0.9       # no compass fusion above ~64° of pitch (Euler yaw ill-defined)
-HEALTH_EVERY = 5             # filter steps between health/convergence evaluations (20 Hz)
+HEALTH_EVERY = 5             # filter steps between health/convergence evaluations (16 Hz)
+GSF_EVERY = 2                 # filter steps per yaw-estimator step (40 Hz: plenty for a yaw estimate)
+YAW_RESET_AFTER_US = 500_000     # the yaw estimator must disagree this long before a yaw reset
 SYMMETRIZE_EVERY = 10         # filter steps between re-symmetrisations of P (scalar updates round asymmetrically)
 H_BARO = ((POS + 2, -1.0), (BB, 1.0))   # baro height = −p_down + offset
 ZERO_DELTA = (0.0,) * 7
 GPS_GROUPS = (("gps_pos", (0, 1)), ("gps_hgt", (2,)), ("gps_vel", (3, 4, 5)))
-GPS_S_INDEX = unit_rows_index(tuple((POS + i, GB + i) for i in range(3)) + tuple((VEL + i,) for i in range(3)))
+GPS_S_INDEX = unit_rows_index(tuple(((POS + i, 1.0), (GB + i, 1.0), (G0 + i, -1.0)) for i in range(3))
+                              + tuple(((VEL + i, 1.0),) for i in range(3)))
 
 
 def _gps_jacobian() -> np.ndarray:
-    """Rows: GPS north, east, down position (position + correlated error), then NED velocity."""
+    """Rows: GPS north, east, down position (position + correlated error − its value at the origin fix),
+    then NED velocity."""
     H = np.zeros((6, N_STATES))
     for i in range(3):
         H[i, POS + i] = H[i, GB + i] = 1.0
+        H[i, G0 + i] = -1.0
         H[3 + i, VEL + i] = 1.0
     return H
 
@@ -102,7 +114,12 @@ class InertialNav:
         self._baro_var = p["EK_BARO_NSE"] ** 2
         self._mag_sd = p["EK_MAG_NSE"]
         self._fake_var = p["EK_FAKE_P_NSE"] ** 2
-        self._gates = {"baro": p["EK_HGT_GATE"], "mag": p["EK_MAG_GATE"]}
+        self._gates = {"baro": p["EK_HGT_GATE"], "mag": p["EK_MAG_GATE"], "tas": p["EK_TAS_GATE"],
+                       "beta": p["EK_TAS_GATE"]}
+        self._tas_var = p["EK_TAS_NSE"] ** 2
+        self._wind_var0 = p["EK_WIND_INIT"] ** 2
+        self._tas_min = p["EK_ARSP_MIN"]
+        self._beta_sd = p["EK_BETA_NSE"]
         self._gps_gates = (p["EK_POS_GATE"],) * 2 + (p["EK_HGT_GATE"],) + (p["EK_VEL_GATE"],) * 3
         self._gps_H = _gps_jacobian()
         self._retry_us = round(p["EK_RETRY_S"] * 1e6)
@@ -116,11 +133,14 @@ class InertialNav:
         self._conv = (p["EK_CONV_POS"], p["EK_CONV_VEL"], math.radians(p["EK_CONV_TILT"]),
                       math.radians(p["EK_CONV_YAW"]), p["EK_CONV_TIME"])
         self._div_tilt_rad = math.radians(p["EK_DIV_TILT"])
+        self._gsf_yaw_rad = math.radians(p["EK_GSF_YAW_ERR"])
+        self._gsf_resets_max = p["EK_GSF_RST_MAX"]
 
     def _ekf_noise(self) -> None:
         p = self.params
         self._ekf.set_noise(p["EK_GYR_NSE"], p["EK_ACC_NSE"], p["EK_GBIAS_NSE"], p["EK_ABIAS_NSE"],
-                            p["EK_BBIAS_NSE"], p["EK_GPSB_SD"], p["EK_GPSB_VSD"], p["EK_GPSB_TAU"])
+                            p["EK_BBIAS_NSE"], p["EK_GPSB_SD"], p["EK_GPSB_VSD"], p["EK_GPSB_TAU"],
+                            p["EK_WIND_NSE"] if self.wind_active else 0.0)
 
     def reset(self) -> None:
         """Back to the boot state: unaligned, no origin, empty buffers, counters cleared."""
@@ -130,6 +150,7 @@ class InertialNav:
         self.healthy = True
         self.gps_lost = False
         self.position_valid = False
+        self.wind_active = False       # wind states in use: airspeed has been fused
         self._ekf = ErrorStateEkf()
         self._ekf_noise()
         self._out: OutputPredictor | None = None
@@ -137,6 +158,9 @@ class InertialNav:
         self._baro_q: DelayBuffer[float] = DelayBuffer(MEASUREMENT_CAPACITY)
         self._mag_q: DelayBuffer[list[float]] = DelayBuffer(MEASUREMENT_CAPACITY)
         self._gps_q: DelayBuffer[GpsSample] = DelayBuffer(MEASUREMENT_CAPACITY)
+        self._tas_q: DelayBuffer[float] = DelayBuffer(MEASUREMENT_CAPACITY)
+        self._static_pa: float | None = None
+        self._tas_mps = 0.0            # the newest true airspeed fused (for the yaw estimator's turn model)
         self.stats = {name: FusionStats() for name in SENSORS}
         self._last_t_us: int | None = None
         self._acc = ZERO_DELTA         # accumulated delta angle, delta velocity, dt
@@ -144,6 +168,16 @@ class InertialNav:
         self._steps = 0
         self._diverged = False
         self._aiding_since_us: int | None = None
+        self.in_air = False            # set by the autopilot each cycle (armed and not landed)
+        self._gsf = YawGsf()
+        self._gsf_acc = ZERO_DELTA
+        self._gsf_flying = False
+        self._gsf_disagree_since_us: int | None = None
+        self.yaw_resets = 0
+        self.mag_inhibited = False     # after an emergency yaw reset: the compass is not fused this flight
+        self._gps_reset_pending = False  # after an emergency yaw reset: the next GPS fix is reset onto
+        self._ba_at_takeoff: list[float] | None = None
+        self._last_f = (0.0, 0.0, -GRAVITY_MPS2)   # specific force of the last filter step, body FRD
         self._align_reset()
 
     @property
@@ -178,7 +212,11 @@ class InertialNav:
             out.propagate(wx * dt, wy * dt, wz * dt, (fx - ba[0]) * dt, (fy - ba[1]) * dt, (fz - ba[2]) * dt, dt)
             self._accumulate(t_us, gx * dt, gy * dt, gz * dt, fx * dt, fy * dt, fz * dt, dt, out)
         if sample.baro is not None:
+            self._static_pa = sample.baro.pressure_pa
             self._baro_q.push(t_us, isa_height_m(sample.baro.pressure_pa))
+        if sample.airspeed is not None and self._static_pa is not None:
+            a = sample.airspeed
+            self._tas_q.push(t_us, true_airspeed_mps(a.differential_pressure_pa, self._static_pa, a.temperature_c))
         if sample.mag is not None:
             self._mag_q.push(t_us, sample.mag.field_gauss.tolist())
         if sample.gps is not None:
@@ -190,8 +228,9 @@ class InertialNav:
             t_h, (delta, snap) = horizon.pop_oldest()
             self._step(t_h, delta, snap)
 
-        arr = np.array
-        return VehicleState(t_us, arr(out.p), arr(out.v), arr(out.q), arr((wx, wy, wz)), arr(out.accel_ned), True)
+        # one array, five views: a numpy call costs more than the copying
+        buf = np.array((*out.p, *out.v, *out.q, wx, wy, wz, *out.accel_ned))
+        return VehicleState(t_us, buf[0:3], buf[3:6], buf[6:10], buf[10:13], buf[13:16], True)
 
     def _accumulate(self, t_us: int, dax: float, day: float, daz: float, dvx: float, dvy: float, dvz: float,
                     dt: float, out: OutputPredictor) -> None:
@@ -254,6 +293,7 @@ class InertialNav:
         baro_m = self._al_baro / self._al_n_baro if self._al_n_baro else 0.0
         p = self.params
         tilt_sd = math.hypot(p["EK_ABIAS_INIT"] / GRAVITY_MPS2, math.radians(0.2))
+        self._tilt_var0, self._abias_var0 = tilt_sd ** 2, p["EK_ABIAS_INIT"] ** 2
         sd = np.zeros(N_STATES)
         sd[TH:TH + 3] = (tilt_sd, tilt_sd, math.radians(p["EK_YAW_INIT"]))
         sd[VEL:VEL + 3] = 0.3
@@ -261,12 +301,13 @@ class InertialNav:
         sd[BG:BG + 3] = p["EK_GBIAS_INIT"]
         sd[BA:BA + 3] = p["EK_ABIAS_INIT"]
         sd[BB] = p["EK_BARO_NSE"]
-        sd[GB:GB + 3] = (p["EK_GPSB_SD"], p["EK_GPSB_SD"], p["EK_GPSB_VSD"])
+        sd[GB:GB + 3] = sd[G0:G0 + 3] = (p["EK_GPSB_SD"], p["EK_GPSB_SD"], p["EK_GPSB_VSD"])
         self._ekf.initialize(quat, baro_m, sd)
+        self._gsf.align(roll, pitch)
         self._out = OutputPredictor(quat, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self._t_h_us = t_us
         self._acc = ZERO_DELTA
-        for q in (self._horizon, self._baro_q, self._mag_q, self._gps_q):
+        for q in (self._horizon, self._baro_q, self._mag_q, self._gps_q, self._tas_q):
             q.clear()
         self.aligned = True
 
@@ -276,6 +317,17 @@ class InertialNav:
         """Predict to ``t_h``, fuse what is due there, pull the output predictor, refresh the health."""
         ekf = self._ekf
         ekf.predict(*delta)
+        dt = delta[6]
+        self._last_f = (delta[3] / dt, delta[4] / dt, delta[5] / dt)
+        bg, ba = ekf.bg, ekf.ba
+        a = self._gsf_acc                  # the yaw estimator runs at half the filter rate
+        a = (a[0] + delta[0] - bg[0] * dt, a[1] + delta[1] - bg[1] * dt, a[2] + delta[2] - bg[2] * dt,
+             a[3] + delta[3] - ba[0] * dt, a[4] + delta[4] - ba[1] * dt, a[5] + delta[5] - ba[2] * dt, a[6] + dt)
+        if self._steps % GSF_EVERY:
+            self._gsf_acc = a
+        else:
+            self._gsf.predict(*a, self._tas_mps)
+            self._gsf_acc = ZERO_DELTA
         self._t_h_us = t_h
         self._steps += 1
         if self._steps % SYMMETRIZE_EVERY == 0:
@@ -285,10 +337,23 @@ class InertialNav:
         if baro is not None:
             self._fuse_scalar("baro", H_BARO, baro[1] - (ekf.bb - ekf.p[2]), self._baro_var, t_h)
         mag = self._mag_q.pop_due(due)
-        if mag is not None:
+        if mag is not None and not self.mag_inhibited:
             self._fuse_mag(mag[1], t_h)
+        tas = self._tas_q.pop_due(due)
+        if tas is not None and tas[1] >= self._tas_min and self.in_air:
+            self._fuse_airspeed(tas[1], t_h)
         gps = self._gps_q.pop_due(due)
+        if self._gsf_flying != self.in_air:
+            self._gsf_flying = self.in_air
+            self._ba_at_takeoff = list(ekf.ba) if self.in_air else None
+            if not self.in_air:
+                self._gsf.reset_bank()        # on the ground: handling and multipath would mislead it
+                self.yaw_resets = 0
+                self.mag_inhibited = False
         if gps is not None and self._gps_usable(gps[1]):
+            if self.in_air:
+                vn, ve, _ = gps[1].vel_ned_mps.tolist()
+                self._gsf.fuse_velocity(vn, ve, math.sqrt(self._gps_v_var))
             if self.origin is None:
                 self._set_origin(gps[1], t_h)
             else:
@@ -299,6 +364,7 @@ class InertialNav:
         self._out.correct(snap, ekf.q, ekf.v, ekf.p, min(1.0, delta[6] / self._out_tau_s))
         if self._steps % HEALTH_EVERY == 0:
             self._update_health(t_h)
+            self._check_yaw(t_h)
 
     def _fuse_scalar(self, sensor: str | None, h: tuple[tuple[int, float], ...], innov: float, var: float,
                      t_h: int) -> None:
@@ -314,13 +380,42 @@ class InertialNav:
         ekf.fuse_scalar(pht, pht_list, sd, innov)
 
     def _fuse_mag(self, m: list[float], t_h: int) -> None:
-        """Compass heading: Euler-yaw innovation, never reset onto (a disturbed compass stays rejected)."""
+        """Compass heading of the field rotated into NED, never reset onto (a disturbed compass stays rejected)."""
         r = dcm(*self._ekf.q)
         if abs(r[2][0]) > MAX_MAG_PITCH_SIN:
             return
         innov, hx, hy, hz, b_h = heading_innovation(r, m[0], m[1], m[2], self._dec_rad)
         var = (self._mag_sd / max(b_h, 0.05)) ** 2
         self._fuse_scalar("mag", ((TH, hx), (TH + 1, hy), (TH + 2, hz)), innov, var, t_h)
+
+    def _fuse_airspeed(self, tas_mps: float, t_h: int) -> None:
+        """True airspeed ``|v − w|`` (zero vertical wind), then a synthetic sideslip of zero (EKF3's
+        ``fuseSideslip``): the body-y component of the air-relative velocity, ``b_yᵀ (v − w)``, reads 0
+        with noise TAS · EK_BETA_NSE; its attitude Jacobian is ``b_y × (v − w)``. Together they make the
+        wind observable without waiting for turns. The first fusion starts the wind states: wind = ground
+        velocity − airspeed along the nose, with EK_WIND_INIT uncertainty."""
+        ekf = self._ekf
+        self._tas_mps = tas_mps
+        if not self.wind_active:
+            r = dcm(*ekf.q)
+            ekf.wind = [ekf.v[0] - tas_mps * r[0][0], ekf.v[1] - tas_mps * r[1][0]]
+            ekf.reset_state(WIND, (), self._wind_var0)
+            ekf.reset_state(WIND + 1, (), self._wind_var0)
+            self.wind_active = True
+            self._ekf_noise()
+        vn, ve, vd = ekf.v[0] - ekf.wind[0], ekf.v[1] - ekf.wind[1], ekf.v[2]
+        pred = math.sqrt(vn * vn + ve * ve + vd * vd)
+        if pred < 1.0:
+            return                        # direction of the relative wind undefined
+        hn, he, hd = vn / pred, ve / pred, vd / pred
+        self._fuse_scalar("tas", ((VEL, hn), (VEL + 1, he), (VEL + 2, hd), (WIND, -hn), (WIND + 1, -he)),
+                          tas_mps - pred, self._tas_var, t_h)
+        r = dcm(*ekf.q)
+        yn, ye, yd = r[0][1], r[1][1], r[2][1]                      # body y axis in NED
+        vn, ve, vd = ekf.v[0] - ekf.wind[0], ekf.v[1] - ekf.wind[1], ekf.v[2]
+        h = ((TH, ye * vd - yd * ve), (TH + 1, yd * vn - yn * vd), (TH + 2, yn * ve - ye * vn),
+             (VEL, yn), (VEL + 1, ye), (VEL + 2, yd), (WIND, -yn), (WIND + 1, -ye))
+        self._fuse_scalar("beta", h, -(yn * vn + ye * ve + yd * vd), (tas_mps * self._beta_sd) ** 2, t_h)
 
     def _gps_usable(self, g: GpsSample) -> bool:
         return g.fix_type >= GPS_FIX_3D and g.num_sats >= self._min_sats and g.eph_m <= self._max_eph
@@ -333,7 +428,8 @@ class InertialNav:
         lag_s = (g.t_us - t_h) * 1e-6
         if lag_s < -1.5e-6 * self._period_us:
             lag_s = 0.0       # older than the horizon (EK_GPS_DELAY < receiver latency): fused as if current
-        p, v, gb, a = ekf.p, ekf.v, ekf.gb, ekf.accel_ned
+        p, v, a = ekf.p, ekf.v, ekf.accel_ned
+        gb = [ekf.gb[i] - ekf.g0[i] for i in range(3)]
         vn, ve, vd = g.vel_ned_mps.tolist()
         var_h = max(self._gps_p_var, g.eph_m ** 2 - self._gpsb_var_h)
         var_v = max(self._gps_h_var, g.epv_m ** 2 - self._gpsb_var_v)
@@ -341,6 +437,11 @@ class InertialNav:
                  zd - (p[2] + gb[2] + v[2] * lag_s), vn - (v[0] + a[0] * lag_s),
                  ve - (v[1] + a[1] * lag_s), vd - (v[2] + a[2] * lag_s)]
         var = [var_h, var_h, var_v, self._gps_v_var, self._gps_v_var, self._gps_vd_var]
+        if self._gps_reset_pending:
+            self._gps_reset_pending = False
+            self._reset_onto("gps_vel", [(innov[i], var[i]) for i in (3, 4, 5)], t_h)
+            self._reset_onto("gps_pos", [(innov[i], var[i]) for i in (0, 1)], t_h)
+            return
         s = ekf.unit_row_variances(GPS_S_INDEX, var)
         gates = self._gps_gates
         ratio = [abs(innov[i]) / (gates[i] * math.sqrt(s[i])) for i in range(6)]
@@ -373,7 +474,7 @@ class InertialNav:
         if sensor == "gps_pos":
             for i, (y, var) in enumerate(innov_var):
                 d[6 + i] = y
-                ekf.reset_state(POS + i, ((GB + i, -1.0),), var)
+                ekf.reset_state(POS + i, ((GB + i, -1.0), (G0 + i, 1.0)), var)
             ekf.p = [ekf.p[0] + d[6], ekf.p[1] + d[7], ekf.p[2]]
         elif sensor == "gps_vel":
             for i, (y, var) in enumerate(innov_var):
@@ -385,7 +486,7 @@ class InertialNav:
             d[8] = y
             ekf.p = [ekf.p[0], ekf.p[1], ekf.p[2] + y]
             ekf.bb += y           # the baro keeps its innovation: it is relative, GPS sets the datum
-            ekf.reset_state(POS + 2, ((GB + 2, -1.0),), var)
+            ekf.reset_state(POS + 2, ((GB + 2, -1.0), (G0 + 2, 1.0)), var)
         else:  # baro: the offset absorbs the disagreement
             y, var = innov_var[0]
             ekf.bb += y
@@ -409,10 +510,12 @@ class InertialNav:
         d = [0.0] * 6 + [ekf.p[i] - old[i] for i in range(3)]
         ekf.bb += d[8]
         ekf.gb = [0.0, 0.0, 0.0]
+        ekf.g0 = [0.0, 0.0, 0.0]
         white = (max(self._gps_p_var, g.eph_m ** 2 - self._gpsb_var_h),) * 2 + (
             max(self._gps_h_var, g.epv_m ** 2 - self._gpsb_var_v),)
         for i in range(3):
             ekf.reset_state(GB + i, (), self._gpsb_var_v if i == 2 else self._gpsb_var_h)
+            ekf.reset_state(G0 + i, ((GB + i, 1.0),), 0.0)      # the datum's error: the error now, then constant
             ekf.reset_state(POS + i, (), white[i])
         # the baro offset was relative to the boot height; against the new datum it errs as the height
         ekf.reset_state(BB, ((POS + 2, 1.0),), self._baro_var)
@@ -420,6 +523,63 @@ class InertialNav:
         for name in ("gps_pos", "gps_hgt", "gps_vel"):
             self.stats[name].last_fused_us = t_h
         self._aiding_since_us = t_h
+
+    def _check_yaw(self, t_h: int) -> None:
+        """Emergency yaw reset (EKF3/EKF2 style): when the compass-free yaw estimator (:mod:`.yaw_gsf`) is
+        valid in flight and has disagreed with the filter's yaw by more than EK_GSF_YAW_ERR and 3 σ for
+        half a second, the filter's yaw is reset onto it (at most EK_GSF_RST_MAX times a flight), and the
+        compass, which the filter had been agreeing with, is not fused again until the vehicle has landed
+        (as EKF3 and EKF2 do): yaw is then held by GPS velocity through manoeuvres."""
+        gsf = self._gsf
+        if not (self.in_air and gsf.valid and self.yaw_resets < self._gsf_resets_max):
+            self._gsf_disagree_since_us = None
+            return
+        ekf = self._ekf
+        diff = wrap_pi(gsf.yaw_rad - quat_to_euler(ekf.q)[2])
+        var = gsf.yaw_var_rad2 + ekf.kf.P[TH + 2, TH + 2]
+        if abs(diff) <= max(self._gsf_yaw_rad, 3.0 * math.sqrt(var)):
+            self._gsf_disagree_since_us = None
+            return
+        if self._gsf_disagree_since_us is None:
+            self._gsf_disagree_since_us = t_h
+        if t_h - self._gsf_disagree_since_us >= YAW_RESET_AFTER_US:
+            self._reset_yaw(diff, gsf.yaw_var_rad2)
+            self._gsf_disagree_since_us = None
+
+    def _reset_yaw(self, dyaw_rad: float, var_rad2: float) -> None:
+        """Turn the filter (and the output) about the vertical by ``dyaw_rad``; the yaw error becomes the
+        new source's, independent of the rest of the state.
+
+        While the yaw was wrong, GPS velocity saw accelerations in the wrong direction and the filter
+        explained them with tilt and the horizontal accelerometer bias, in a combination that hovering
+        at a steady heading cannot observe. The bias is therefore put back to its value at take-off (a
+        bias barely moves within a flight) and the tilt turned so that the predicted acceleration is
+        unchanged: the tilt error goes with it. Both then restart from their alignment uncertainty."""
+        ekf = self._ekf
+        ekf.q = rotvec_mul_quat(0.0, 0.0, dyaw_rad, ekf.q)
+        ba0 = self._ba_at_takeoff
+        if ba0 is not None:
+            ba = ekf.ba
+            fx, fy, fz = self._last_f
+            r = dcm(*ekf.q)
+            u = (fx - ba0[0], fy - ba0[1], fz - ba[2])                # bias-corrected specific force after
+            d_b = (ba0[0] - ba[0], ba0[1] - ba[1], 0.0)               # the change of the bias (body)
+            w = [r[i][0] * u[0] + r[i][1] * u[1] + r[i][2] * u[2] for i in range(3)]
+            d = [r[i][0] * d_b[0] + r[i][1] * d_b[1] + r[i][2] * d_b[2] for i in range(3)]
+            ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+            if ww > 1.0:                                              # (not in free fall)
+                # the smallest rotation δθ with δθ × w = d (d's part along w cannot be rotated away)
+                ekf.q = rotvec_mul_quat((w[1] * d[2] - w[2] * d[1]) / ww, (w[2] * d[0] - w[0] * d[2]) / ww,
+                                        (w[0] * d[1] - w[1] * d[0]) / ww, ekf.q)
+                ekf.ba = [ba0[0], ba0[1], ba[2]]
+        ekf.reset_state(TH + 2, (), var_rad2)
+        for i, var in ((TH, self._tilt_var0), (TH + 1, self._tilt_var0), (BA, self._abias_var0),
+                       (BA + 1, self._abias_var0)):
+            ekf.reset_state(i, (), max(var, ekf.kf.P[i, i]))
+        self._out.apply((0.0, 0.0, dyaw_rad) + (0.0,) * 6)
+        self.yaw_resets += 1
+        self.mag_inhibited = True
+        self._gps_reset_pending = True    # velocity and position were built on the wrong yaw
 
     # ------------------------------------------------------------------ health
 
@@ -465,15 +625,17 @@ class InertialNav:
             velocity_variance=st["gps_vel"].test_ratio, pos_horiz_variance=st["gps_pos"].test_ratio,
             pos_vert_variance=max(st["baro"].test_ratio, st["gps_hgt"].test_ratio),
             compass_variance=st["mag"].test_ratio, terrain_alt_variance=0.0,
+            airspeed_variance=st["tas"].test_ratio,
             test_ratio={n: s.test_ratio for n, s in st.items()},
             rejected={n: s.rejected for n, s in st.items()},
             since_fused_s={n: s.since_fused_s(t_h) for n, s in st.items()},
             vel_sd_mps=tuple(sd[VEL:VEL + 3]), pos_sd_m=tuple(sd[POS:POS + 3]),
             tilt_sd_rad=max(sd[TH], sd[TH + 1]), yaw_sd_rad=sd[TH + 2],
-            gyro_bias_radps=tuple(ekf.bg), accel_bias_mps2=tuple(ekf.ba), baro_offset_m=ekf.bb)
+            gyro_bias_radps=tuple(ekf.bg), accel_bias_mps2=tuple(ekf.ba), baro_offset_m=ekf.bb,
+            wind_ne_mps=tuple(ekf.wind) if self.wind_active else None)
 
     def horizon_state(self) -> tuple[int, list[float], list[float], list[float], np.ndarray]:
         """The delayed filter itself: ``(t_us, quat, vel_ned, pos_ned, P)`` at the fusion horizon
-        (for consistency checks and logs; ``P`` a copy of the 19×19 error covariance)."""
+        (for consistency checks and logs; ``P`` a copy of the 24×24 error covariance)."""
         ekf = self._ekf
         return self._t_h_us, list(ekf.q), list(ekf.v), list(ekf.p), ekf.kf.P.copy()

@@ -1,4 +1,4 @@
-"""Pure maths of the navigation filter: barometric height, ground alignment, compass heading.
+"""Pure maths of the navigation filter: barometric height, true airspeed, ground alignment, compass heading.
 
 Written on Python floats (no small numpy arrays): these run at the sensor rates inside the 400 Hz loop.
 Attitude errors are *global* (NED-frame) rotation vectors: ``q_true = exp(δθ) ⊗ q_est``.
@@ -11,12 +11,23 @@ import math
 ISA_P0_PA = 101325.0
 ISA_T0_K = 288.15
 ISA_LAPSE_KPM = 0.0065
+AIR_GAS_CONSTANT_JPKGK = 287.05287
+KELVIN_OFFSET = 273.15
 _ISA_INV_EXPONENT = 0.0065 * 287.05287 / 9.80665    # L·R / g ≈ 0.190263
 
 
 def isa_height_m(pressure_pa: float) -> float:
     """Pressure altitude (ISA troposphere, sea-level standard day) of a static pressure."""
     return ISA_T0_K / ISA_LAPSE_KPM * (1.0 - (float(pressure_pa) / ISA_P0_PA) ** _ISA_INV_EXPONENT)
+
+
+def true_airspeed_mps(differential_pa: float, static_pa: float, temperature_c: float) -> float:
+    """True airspeed from a pitot's differential pressure, ``√(2 Δp / ρ)``, with the air density from the
+    static pressure and the air temperature (incompressible: below ~0.3 Mach). Zero for Δp ≤ 0."""
+    if differential_pa <= 0.0:
+        return 0.0
+    rho = static_pa / (AIR_GAS_CONSTANT_JPKGK * (temperature_c + KELVIN_OFFSET))
+    return math.sqrt(2.0 * differential_pa / rho)
 
 
 def tilt_from_accel(ax: float, ay: float, az: float) -> tuple[float, float]:
@@ -41,17 +52,21 @@ def wrap_pi(angle_rad: float) -> float:
 
 def heading_innovation(r: list[list[float]] | tuple, mx: float, my: float, mz: float,
                        declination_rad: float) -> tuple[float, float, float, float, float]:
-    """Compass yaw innovation (measured − estimated yaw, rad) and its Jacobian on the attitude error.
+    """Compass heading innovation (rad) and its Jacobian on the attitude error.
 
-    ``r`` is the estimated FRD→NED rotation matrix (rows). The reading is tilt-compensated with the
-    estimated roll and pitch and compared as a Z-Y-X Euler yaw, so the Jacobian ``(h_x, h_y, h_z)`` is that
-    of the Euler yaw alone (EKF3's ``fuseEulerYaw``): a compass error moves yaw, never roll or pitch.
+    ``r`` is the estimated FRD→NED rotation matrix (rows). The reading is rotated into NED with the
+    estimated attitude, ``m_ned = exp(−[δθ]×) B`` for a true field ``B``, and its horizontal direction is
+    compared with the declination: innovation ``dec − atan2(m_E, m_N)``. The Jacobian is the whole of that
+    dependence, ``(−B_D B_N / H², −B_D B_E / H², 1)`` (``H`` the horizontal field): the heading of a tilted
+    field is also a tilt measurement, with a gain of tan(inclination) (≈ 2 at 63°), and leaving that out
+    (EKF3's Euler-yaw fusion) makes the filter count correlated tilt errors as fresh yaw information.
     Returns ``(innovation, h_x, h_y, h_z, horizontal_field_gauss)``.
     """
     r0, r1, r2 = r
     mn = r0[0] * mx + r0[1] * my + r0[2] * mz
     me = r1[0] * mx + r1[1] * my + r1[2] * mz
+    md = r2[0] * mx + r2[1] * my + r2[2] * mz
     innov = wrap_pi(declination_rad - math.atan2(me, mn))
-    r00, r10, r20 = r0[0], r1[0], r2[0]
-    d = r00 * r00 + r10 * r10
-    return innov, -r00 * r20 / d, -r10 * r20 / d, 1.0, math.sqrt(mn * mn + me * me)
+    h2 = mn * mn + me * me
+    k = -md / h2
+    return innov, k * mn, k * me, 1.0, math.sqrt(h2)

@@ -422,7 +422,7 @@ class Telemetry:
             flags |= m.EKF_UNINITIALIZED
         return m.MAVLink_ekf_status_report_message(flags, st.velocity_variance, st.pos_horiz_variance,
                                                    st.pos_vert_variance, st.compass_variance,
-                                                   st.terrain_alt_variance, 0.0)
+                                                   st.terrain_alt_variance, st.airspeed_variance)
 
     def nav_controller_output(self) -> m.MAVLink_message:
         ap, s = self.ap, self.ap.state
