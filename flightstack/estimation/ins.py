@@ -42,8 +42,8 @@ from flightstack.estimation.delay_buffer import DelayBuffer
 from flightstack.estimation.eskf import (BA, BB, BG, G0, GB, N_STATES, POS, TH, VEL, WIND, ErrorStateEkf, dcm,
                                          rotvec_mul_quat, unit_rows_index)
 from flightstack.estimation.health import SENSORS, FusionStats, InsStatus, estimator_flags
-from flightstack.estimation.nav_math import (heading_innovation, isa_height_m, tilt_from_accel, true_airspeed_mps,
-                                             wrap_pi, yaw_from_mag)
+from flightstack.estimation.nav_math import (heading_innovation, heading_jacobian, isa_height_m, tilt_from_accel,
+                                             true_airspeed_mps, wrap_pi, yaw_from_mag)
 from flightstack.estimation.output_predictor import OutputPredictor
 from flightstack.estimation.yaw_gsf import YawGsf
 from flightstack.frames import GRAVITY_MPS2, geodetic_to_ned, quat_from_euler, quat_to_euler
@@ -57,6 +57,8 @@ GPS_FIX_3D = 3
 AIDING_GAP_S = 1.0            # a GPS fusion after a longer gap restarts the "continuously aided" clock
 FAKE_POS_EVERY = 5            # filter steps between zero-position fusions before the origin is known
 MAX_MAG_PITCH_SIN = 0.9       # no compass fusion above ~64° of pitch (Euler yaw ill-defined)
+MAG_FIELD_GAIN = 0.002        # per compass reading: the field for the heading Jacobian averages over ~10 s at 50 Hz
+MIN_HORIZONTAL_FIELD_GAUSS = 0.05
 HEALTH_EVERY = 5             # filter steps between health/convergence evaluations (16 Hz)
 GSF_EVERY = 2                 # filter steps per yaw-estimator step (40 Hz: plenty for a yaw estimate)
 YAW_RESET_AFTER_US = 500_000     # the yaw estimator must disagree this long before a yaw reset
@@ -161,6 +163,7 @@ class InertialNav:
         self._tas_q: DelayBuffer[float] = DelayBuffer(MEASUREMENT_CAPACITY)
         self._static_pa: float | None = None
         self._tas_mps = 0.0            # the newest true airspeed fused (for the yaw estimator's turn model)
+        self._field_hd = (0.0, 0.0)    # averaged earth field, horizontal and down (gauss), from the alignment on
         self.stats = {name: FusionStats() for name in SENSORS}
         self._last_t_us: int | None = None
         self._acc = ZERO_DELTA         # accumulated delta angle, delta velocity, dt
@@ -290,6 +293,7 @@ class InertialNav:
         m = [c / self._al_n_mag for c in self._al_mag]
         yaw = yaw_from_mag(m[0], m[1], m[2], roll, pitch, self._dec_rad)
         quat = tuple(quat_from_euler(roll, pitch, yaw).tolist())
+        self._field_hd = heading_innovation(dcm(*quat), m[0], m[1], m[2], self._dec_rad)[1:]
         baro_m = self._al_baro / self._al_n_baro if self._al_n_baro else 0.0
         p = self.params
         tilt_sd = math.hypot(p["EK_ABIAS_INIT"] / GRAVITY_MPS2, math.radians(0.2))
@@ -384,9 +388,13 @@ class InertialNav:
         r = dcm(*self._ekf.q)
         if abs(r[2][0]) > MAX_MAG_PITCH_SIN:
             return
-        innov, hx, hy, hz, b_h = heading_innovation(r, m[0], m[1], m[2], self._dec_rad)
-        var = (self._mag_sd / max(b_h, 0.05)) ** 2
-        self._fuse_scalar("mag", ((TH, hx), (TH + 1, hy), (TH + 2, hz)), innov, var, t_h)
+        innov, b_h, b_d = heading_innovation(r, m[0], m[1], m[2], self._dec_rad)
+        # the Jacobian and the noise from the field averaged over MAG_FIELD_TAU_S, not from this reading
+        h_avg, d_avg = self._field_hd
+        self._field_hd = (h_avg + MAG_FIELD_GAIN * (b_h - h_avg), d_avg + MAG_FIELD_GAIN * (b_d - d_avg))
+        h_avg = max(h_avg, MIN_HORIZONTAL_FIELD_GAUSS)
+        hx, hy, hz = heading_jacobian(d_avg, h_avg, self._dec_rad)
+        self._fuse_scalar("mag", ((TH, hx), (TH + 1, hy), (TH + 2, hz)), innov, (self._mag_sd / h_avg) ** 2, t_h)
 
     def _fuse_airspeed(self, tas_mps: float, t_h: int) -> None:
         """True airspeed ``|v − w|`` (zero vertical wind), then a synthetic sideslip of zero (EKF3's

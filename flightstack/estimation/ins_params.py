@@ -35,10 +35,9 @@ INS_PARAMS = [
     P("EK_GPSB_VSD", 0.8, 0.0, 20.0, "m", "GPS correlated vertical position error, stationary 1 sigma"),
     P("EK_GPSB_TAU", 60.0, 1.0, 3600.0, "s", "GPS correlated position error time constant"),
     P("EK_BARO_NSE", 0.1, 0.01, 10.0, "m", "barometric height noise (1 sigma)"),
-    # 3x the SITL compass's 3 mG: margin for what a real compass adds (motor currents, soft iron). The heading
-    # also measures tilt, with a gain of tan(inclination) (~2 here), and trusting that at 0.005 more than doubled
-    # the dead-reckoning error of a 10 s GPS outage in hover (tests/test_ins_sitl.py, 4.3 m against 1.7 m). The
-    # 1-sigma heading noise is 2.6 deg of the 0.22 G horizontal field: a 30 deg compass fault fails the 5-sigma gate.
+    # 3x the SITL compass's 3 mG: margin for what a real compass adds (motor currents, soft iron); the heading
+    # also measures tilt, with a gain of tan(inclination) (~2 here). The 1-sigma heading noise is 2.6 deg of
+    # the 0.22 G horizontal field: a 30 deg compass fault fails the 5-sigma gate.
     P("EK_MAG_NSE", 0.01, 0.0005, 0.5, "gauss", "magnetometer noise per axis (1 sigma)"),
     P("EK_MAG_DEC", 3.0, -180.0, 180.0, "deg", "magnetic declination, east positive"),
     P("EK_TAS_NSE", 0.5, 0.05, 10.0, "m/s", "true airspeed noise (1 sigma)"),

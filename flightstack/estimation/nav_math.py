@@ -51,22 +51,24 @@ def wrap_pi(angle_rad: float) -> float:
 
 
 def heading_innovation(r: list[list[float]] | tuple, mx: float, my: float, mz: float,
-                       declination_rad: float) -> tuple[float, float, float, float, float]:
-    """Compass heading innovation (rad) and its Jacobian on the attitude error.
-
-    ``r`` is the estimated FRD→NED rotation matrix (rows). The reading is rotated into NED with the
-    estimated attitude, ``m_ned = exp(−[δθ]×) B`` for a true field ``B``, and its horizontal direction is
-    compared with the declination: innovation ``dec − atan2(m_E, m_N)``. The Jacobian is the whole of that
-    dependence, ``(−B_D B_N / H², −B_D B_E / H², 1)`` (``H`` the horizontal field): the heading of a tilted
-    field is also a tilt measurement, with a gain of tan(inclination) (≈ 2 at 63°), and leaving that out
-    (EKF3's Euler-yaw fusion) makes the filter count correlated tilt errors as fresh yaw information.
-    Returns ``(innovation, h_x, h_y, h_z, horizontal_field_gauss)``.
-    """
+                       declination_rad: float) -> tuple[float, float, float]:
+    """Compass heading innovation (rad): the reading rotated into NED with the estimated FRD→NED rotation
+    ``r`` (rows), its horizontal direction against the declination, ``dec − atan2(m_E, m_N)``. Returns
+    ``(innovation, horizontal_field_gauss, down_field_gauss)`` of the rotated reading."""
     r0, r1, r2 = r
     mn = r0[0] * mx + r0[1] * my + r0[2] * mz
     me = r1[0] * mx + r1[1] * my + r1[2] * mz
     md = r2[0] * mx + r2[1] * my + r2[2] * mz
-    innov = wrap_pi(declination_rad - math.atan2(me, mn))
-    h2 = mn * mn + me * me
-    k = -md / h2
-    return innov, k * mn, k * me, 1.0, math.sqrt(h2)
+    return wrap_pi(declination_rad - math.atan2(me, mn)), math.sqrt(mn * mn + me * me), md
+
+
+def heading_jacobian(down_gauss: float, horizontal_gauss: float,
+                     declination_rad: float) -> tuple[float, float, float]:
+    """Jacobian of :func:`heading_innovation` on the attitude error, for an earth field of that down and
+    horizontal strength pointing at the declination: since ``m_NED = exp(−[δθ]×) B``, it is
+    ``(−B_D B_N / H², −B_D B_E / H², 1)``. The heading of a tilted field is also a tilt measurement, with a
+    gain of tan(inclination) (≈ 2 at 63°); leaving that out (EKF3's Euler-yaw fusion) makes the filter
+    count correlated tilt errors as fresh yaw information. The field passed in must not be the reading
+    being fused: its noise would then correlate with the innovation's and bias every update."""
+    k = -down_gauss / horizontal_gauss
+    return k * math.cos(declination_rad), k * math.sin(declination_rad), 1.0
