@@ -15,7 +15,8 @@ Measurement models (innovation = measured − predicted):
 * GPS position  ``z = p + b_gps − b_gps0`` (relative to the origin fix),   GPS velocity ``z = v``
 * baro height   ``z = −p_down + b_baro``
 * compass       heading of the field rotated into NED, see :func:`nav_math.heading_innovation`
-* airspeed      ``z = |v − w|`` (true airspeed; no vertical wind), see :mod:`.airspeed_fusion`
+* airspeed      ``z = |v − w|`` (true airspeed; no vertical wind), and a synthetic sideslip of zero, see
+  :meth:`flightstack.estimation.ins.InertialNav._fuse_airspeed`
 
 The GPS error is first-order Gauss-Markov (time constant EK_GPSB_TAU), like the u-blox receiver's
 slowly wandering position error. Positions are relative to the first fix, whose own error ``b_gps0`` is
@@ -311,24 +312,22 @@ def rotvec_quat(ax: float, ay: float, az: float) -> tuple[float, float, float, f
     return 0.5 * ax, 0.5 * ay, 0.5 * az, 1.0
 
 
-def quat_mul_rotvec(qx: float, qy: float, qz: float, qw: float, ax: float, ay: float, az: float) -> list[float]:
-    """``q ⊗ exp(a)`` for a body-frame rotation vector ``a`` (rad), normalised."""
-    hx, hy, hz, hw = rotvec_quat(ax, ay, az)
-    nx = qw * hx + qx * hw + qy * hz - qz * hy
-    ny = qw * hy - qx * hz + qy * hw + qz * hx
-    nz = qw * hz + qx * hy - qy * hx + qz * hw
-    nw = qw * hw - qx * hx - qy * hy - qz * hz
+def quat_product_unit(ax: float, ay: float, az: float, aw: float,
+                      bx: float, by: float, bz: float, bw: float) -> list[float]:
+    """``a ⊗ b`` (scalar last), normalised (hand-written on floats: it runs at the filter rate)."""
+    nx = aw * bx + ax * bw + ay * bz - az * by
+    ny = aw * by - ax * bz + ay * bw + az * bx
+    nz = aw * bz + ax * by - ay * bx + az * bw
+    nw = aw * bw - ax * bx - ay * by - az * bz
     n = 1.0 / sqrt(nx * nx + ny * ny + nz * nz + nw * nw)
     return [nx * n, ny * n, nz * n, nw * n]
+
+
+def quat_mul_rotvec(qx: float, qy: float, qz: float, qw: float, ax: float, ay: float, az: float) -> list[float]:
+    """``q ⊗ exp(a)`` for a body-frame rotation vector ``a`` (rad), normalised."""
+    return quat_product_unit(qx, qy, qz, qw, *rotvec_quat(ax, ay, az))
 
 
 def rotvec_mul_quat(ax: float, ay: float, az: float, q: list[float]) -> list[float]:
     """``exp(a) ⊗ q`` for a NED-frame rotation vector ``a`` (rad), normalised."""
-    hx, hy, hz, hw = rotvec_quat(ax, ay, az)
-    qx, qy, qz, qw = q
-    nx = hw * qx + hx * qw + hy * qz - hz * qy
-    ny = hw * qy - hx * qz + hy * qw + hz * qx
-    nz = hw * qz + hx * qy - hy * qx + hz * qw
-    nw = hw * qw - hx * qx - hy * qy - hz * qz
-    n = 1.0 / sqrt(nx * nx + ny * ny + nz * nz + nw * nw)
-    return [nx * n, ny * n, nz * n, nw * n]
+    return quat_product_unit(*rotvec_quat(ax, ay, az), *q)

@@ -389,7 +389,7 @@ class InertialNav:
         if abs(r[2][0]) > MAX_MAG_PITCH_SIN:
             return
         innov, b_h, b_d = heading_innovation(r, m[0], m[1], m[2], self._dec_rad)
-        # the Jacobian and the noise from the field averaged over MAG_FIELD_TAU_S, not from this reading
+        # the Jacobian and the noise from the averaged field (MAG_FIELD_GAIN), not from this reading
         h_avg, d_avg = self._field_hd
         self._field_hd = (h_avg + MAG_FIELD_GAIN * (b_h - h_avg), d_avg + MAG_FIELD_GAIN * (b_d - d_avg))
         h_avg = max(h_avg, MIN_HORIZONTAL_FIELD_GAUSS)
