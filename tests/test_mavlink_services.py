@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import socket
+import threading
 import time
 
 import pytest
@@ -248,12 +249,26 @@ def test_many_clients_and_a_stalled_one(sitl):
             s.close()
 
 
-def test_tlog_holds_both_directions_and_reads_back(sitl):
+def test_tlog_holds_both_directions_and_reads_back(sitl, tmp_path):
     with _udp(sitl) as gcs:
         assert gcs.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == 0
     path = sitl.sim.config.log_dir / TLOG_FILE
-    sitl.endpoint.tlog.maybe_flush(math.inf)
-    log = mavutil.mavlink_connection(str(path))
+    # The simulation thread keeps appending. Flushed from that thread between two steps, the file ends on a
+    # whole record; read a copy of it up to there (flushed from this thread, it could end inside a record).
+    snap, flushed = [], threading.Event()             # (file size, sim time) at the flush
+
+    def flush_between_records(sim) -> None:
+        if not flushed.is_set():
+            sitl.endpoint.tlog.maybe_flush(math.inf)
+            snap.append((path.stat().st_size, sim.time_s))
+            flushed.set()
+
+    sitl.sim.step_hooks.append(flush_between_records)
+    assert flushed.wait(5.0)
+    sitl.sim.step_hooks.remove(flush_between_records)
+    snapshot = tmp_path / TLOG_FILE
+    snapshot.write_bytes(path.read_bytes()[:snap[0][0]])
+    log = mavutil.mavlink_connection(str(snapshot))
     seen, stamps, heartbeats = {}, [], []
     while (msg := log.recv_match()) is not None:
         seen.setdefault((msg.get_type(), msg.get_srcSystem()), 0)
@@ -266,7 +281,7 @@ def test_tlog_holds_both_directions_and_reads_back(sitl):
         assert seen.get(key, 0) > 0, key
     assert stamps == sorted(stamps)
     span_s = stamps[-1] - stamps[0]
-    assert abs(span_s - sitl.sim.time_s) < 1.5                 # the tlog runs on sim time
+    assert abs(span_s - snap[0][1]) < 1.5                      # the tlog runs on sim time
     seconds = {int(t - stamps[0]) for t in heartbeats}           # 1 Hz of sim time, every second present
     assert seconds >= set(range(int(span_s)))
 
