@@ -14,12 +14,15 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from flightstack.logs.flight_log import (EVENTS_FILE, FLIGHT_FILE, FlightLogError, FlightLogWriter,
+from flightstack.logs.flight_log import (EVENTS_FILE, FLIGHT_FILE, FlightLog, FlightLogError, FlightLogWriter,
                                          read_flight_log)
 
 REPO = Path(__file__).resolve().parents[1]
 COLUMNS = ["t_s", "est_pos_n_m", "motor_0"]
 RUN = {"seed": 42, "vehicle": "quad", "params": {"ATC_RAT_RLL_P": 0.135}, "argv": ["flightstack", "sitl"]}
+EVENTS = [{"t_us": 0, "severity": 6, "text": "armed"},
+          {"t_us": 1000, "severity": 4, "text": "failsafe: \u00e9 battery low"},
+          {"t_us": 2000, "severity": 6, "text": "mode LAND"}]
 
 
 def _rows(n: int) -> np.ndarray:
@@ -30,11 +33,11 @@ def _rows(n: int) -> np.ndarray:
 def _write(folder: Path, n_rows: int, flush_rows: int) -> np.ndarray:
     rows = _rows(n_rows)
     with FlightLogWriter(folder, COLUMNS, RUN, flush_rows=flush_rows) as log:
-        log.event(0, 6, "armed")
+        log.event(**EVENTS[0])
         for r in rows:
             log.append(r)
-        log.event(1000, 4, "failsafe: \u00e9 battery low")
-        log.event(2000, 6, "mode LAND")
+        for event in EVENTS[1:]:
+            log.event(**event)
     return rows
 
 
@@ -50,10 +53,7 @@ def test_round_trip(tmp_path):
     assert len(log) == 14
     np.testing.assert_array_equal(np.column_stack([log.column(c) for c in COLUMNS]), rows)
     assert log.run == RUN
-    assert log.events.to_pylist() == [
-        {"t_us": 0, "severity": 6, "text": "armed"},
-        {"t_us": 1000, "severity": 4, "text": "failsafe: \u00e9 battery low"},
-        {"t_us": 2000, "severity": 6, "text": "mode LAND"}]
+    assert log.events.to_pylist() == EVENTS
     assert not log.truncated and log.unread_bytes == 0
     with pytest.raises(KeyError):
         log.column("nope")
@@ -203,11 +203,45 @@ def test_every_cut_loads_complete_batches_or_fails_cleanly(tmp_path, name):
     assert read_flight_log(cut_dir).truncated
 
 
+def _assert_written_prefix(log: FlightLog, rows: np.ndarray) -> None:
+    """What a damaged log gives back is what was written: the names, the run, and the first rows and
+    events bit for bit; anything short of the whole is flagged truncated."""
+    assert log.table.column_names == COLUMNS and log.run == RUN
+    got = np.column_stack([log.column(c) for c in COLUMNS])
+    np.testing.assert_array_equal(got.view(np.uint64), rows[:len(log)].view(np.uint64))
+    assert log.events.to_pylist() == EVENTS[:log.events.num_rows]
+    if len(log) < len(rows) or log.events.num_rows < len(EVENTS):
+        assert log.truncated
+
+
+def test_a_flipped_value_is_not_read_back(tmp_path):
+    """Arrow IPC has no checksum of its own: without the per-batch CRC this 5.5 would read back as
+    5.500000000000001, in a log that looks whole."""
+    rows = _write(tmp_path, 14, flush_rows=4)
+    data = bytearray((tmp_path / FLIGHT_FILE).read_bytes())
+    at = data.find(np.float64(5.5).tobytes())            # motor_0 of row 5, in the second batch
+    assert at > 0 and data.count(np.float64(5.5).tobytes()) == 1
+    data[at] ^= 0x01
+    (tmp_path / FLIGHT_FILE).write_bytes(bytes(data))
+    log = read_flight_log(tmp_path)
+    assert len(log) == 4 and log.truncated and log.unread_bytes > 0
+    _assert_written_prefix(log, rows)
+
+
+def test_a_damaged_schema_or_run_metadata_is_refused(tmp_path):
+    _write(tmp_path, 3, flush_rows=4)
+    good = (tmp_path / FLIGHT_FILE).read_bytes()
+    assert good.count(b'"seed": 42') == 1 and good.count(b"motor_0") == 1
+    _expect_error(tmp_path, good.replace(b'"seed": 42', b'"seed": 43'), "damaged")
+    _expect_error(tmp_path, good.replace(b"motor_0", b"motor_1"), "damaged")
+
+
 @pytest.mark.parametrize("name", [FLIGHT_FILE, EVENTS_FILE])
-def test_flipped_bytes_give_a_log_or_flight_log_error(tmp_path, name):
-    _write(tmp_path, 14, flush_rows=4)
+def test_flipped_bytes_give_the_written_rows_or_flight_log_error(tmp_path, name):
+    rows = _write(tmp_path, 14, flush_rows=4)
     good = (tmp_path / name).read_bytes()
     rng = np.random.default_rng(3)
+    outcomes = {"error": 0, "whole": 0, "part": 0}
     for _ in range(1500):
         bad = bytearray(good)
         for pos in rng.integers(0, len(bad), size=rng.integers(1, 6)):
@@ -216,10 +250,12 @@ def test_flipped_bytes_give_a_log_or_flight_log_error(tmp_path, name):
         try:
             log = read_flight_log(tmp_path)
         except FlightLogError:
+            outcomes["error"] += 1
             continue
-        log.table.to_pylist()
-        log.events.to_pylist()
-        assert len(log) <= 14 and log.events.num_rows <= 3
+        _assert_written_prefix(log, rows)
+        outcomes["whole" if len(log) == len(rows) and log.events.num_rows == len(EVENTS) else "part"] += 1
+    print(f"\n{name}, 1500 damaged copies: {outcomes}")
+    assert min(outcomes.values()) > 10                   # every outcome met (damage to padding is harmless)
 
 
 def _expect_error(folder: Path, content: bytes, match: str) -> None:
@@ -241,6 +277,13 @@ def test_garbage_files_raise_flight_log_error(tmp_path):
     with pa.ipc.new_stream(foreign, pa.schema([("a", pa.float64())])) as w:
         w.write_batch(pa.record_batch([pa.array([1.0])], names=["a"]))
     _expect_error(tmp_path, foreign.getvalue().to_pybytes(), "not a flightstack steps log")
+
+    unchecked = pa.BufferOutputStream()                  # format 1: the layout before the CRCs
+    schema = pa.schema([("a", pa.float64())],
+                       metadata={b"flightstack.format": b"1", b"flightstack.stream": b"steps"})
+    with pa.ipc.new_stream(unchecked, schema) as w:
+        w.write_batch(pa.record_batch([pa.array([1.0])], schema=schema))
+    _expect_error(tmp_path, unchecked.getvalue().to_pybytes(), "unsupported flight log format b'1'")
 
     arrow_file = pa.BufferOutputStream()
     with pa.ipc.new_file(arrow_file, pa.schema([("a", pa.float64())])) as w:

@@ -9,6 +9,11 @@ The writer keeps one second of rows in a preallocated block and writes it as one
 to the OS at once, so a ``kill -9`` loses at most ``flush_rows`` rows and no events (power loss is not
 covered: nothing is fsynced). The reader loads every complete batch of a cut or killed file and flags it
 ``truncated``.
+
+Arrow IPC has no checksums, so a flipped byte in a value would read back as another value. Each record
+batch therefore carries a CRC-32 of its values in its message's custom metadata, and the schema one of its
+column names, types and metadata (other Arrow readers ignore both); the reader stops at the first batch
+that fails its CRC, as at a cut, and refuses a schema that fails its own.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import atexit
 import json
 import os
 import weakref
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,13 +30,14 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-FORMAT_VERSION = "1"
+FORMAT_VERSION = "2"                    # 2: CRC-32 on the schema and on every record batch
 FLIGHT_FILE = "flight.arrow"
 EVENTS_FILE = "events.arrow"
 
 KEY_FORMAT = b"flightstack.format"
 KEY_STREAM = b"flightstack.stream"      # "steps" or "events": catches swapped or foreign files
 KEY_RUN = b"flightstack.run"
+KEY_CRC = b"flightstack.crc32"          # schema metadata and every batch's custom metadata: decimal CRC-32
 
 EVENT_FIELDS = [("t_us", pa.int64()), ("severity", pa.int8()), ("text", pa.string())]
 SEVERITY_MAX = 7                        # MAV_SEVERITY_DEBUG; 0 is MAV_SEVERITY_EMERGENCY
@@ -53,9 +60,38 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"run metadata value of type {type(obj).__name__} is not JSON serialisable")
 
 
-def _schema_metadata(stream: str, run_metadata: dict) -> dict[bytes, bytes]:
-    return {KEY_FORMAT: FORMAT_VERSION.encode(), KEY_STREAM: stream.encode(),
-            KEY_RUN: json.dumps(run_metadata, sort_keys=True, default=_json_default).encode()}
+def _schema_crc(schema: pa.Schema) -> bytes:
+    """CRC-32 of the column names and types and of the schema metadata other than the CRC itself."""
+    meta = schema.metadata or {}
+    parts = [json.dumps([[f.name, str(f.type)] for f in schema]).encode()]
+    parts += [key + b"=" + meta[key] for key in sorted(meta) if key != KEY_CRC]
+    return str(zlib.crc32(b"\0".join(parts))).encode()
+
+
+def _batch_crc(batch: pa.RecordBatch) -> bytes:
+    """CRC-32 of a batch's values, column after column: fixed-width values as their bytes, strings as
+    their length (4 bytes) and UTF-8 bytes. The batch must have no nulls (the writer writes none)."""
+    crc = 0
+    for column in batch.columns:
+        if pa.types.is_string(column.type):
+            for text in column.to_pylist():
+                data = text.encode()
+                crc = zlib.crc32(data, zlib.crc32(len(data).to_bytes(4, "little"), crc))
+        else:
+            crc = zlib.crc32(column.to_numpy(), crc)
+    return str(crc).encode()
+
+
+def _write_batch(writer: pa.ipc.RecordBatchStreamWriter, batch: pa.RecordBatch) -> None:
+    """Write ``batch`` with its CRC in its message's custom metadata."""
+    writer.write_batch(batch, custom_metadata={KEY_CRC: _batch_crc(batch)})
+
+
+def _stream_schema(fields: list[tuple[str, pa.DataType]], stream: str, run_metadata: dict) -> pa.Schema:
+    schema = pa.schema(fields, metadata={
+        KEY_FORMAT: FORMAT_VERSION.encode(), KEY_STREAM: stream.encode(),
+        KEY_RUN: json.dumps(run_metadata, sort_keys=True, default=_json_default).encode()})
+    return schema.with_metadata({**schema.metadata, KEY_CRC: _schema_crc(schema)})
 
 
 def _open_stream(path: Path, schema: pa.Schema, batch_bytes: int
@@ -70,7 +106,7 @@ def _open_stream(path: Path, schema: pa.Schema, batch_bytes: int
     raw = pa.OSFile(str(path), "wb")
     sink = pa.BufferedOutputStream(raw, batch_bytes + 65536)
     writer = pa.ipc.new_stream(sink, schema)
-    writer.write_batch(pa.RecordBatch.from_pylist([], schema=schema))
+    _write_batch(writer, pa.RecordBatch.from_pylist([], schema=schema))
     sink.flush()
     return sink, writer
 
@@ -112,9 +148,8 @@ class FlightLogWriter:
         self._n = 0
         self._closed = False
 
-        step_schema = pa.schema([(c, pa.float64()) for c in columns],
-                                metadata=_schema_metadata("steps", run_metadata))
-        event_schema = pa.schema(EVENT_FIELDS, metadata=_schema_metadata("events", run_metadata))
+        step_schema = _stream_schema([(c, pa.float64()) for c in columns], "steps", run_metadata)
+        event_schema = _stream_schema(EVENT_FIELDS, "events", run_metadata)
         # Column-major block: column j is the contiguous slice block[j]. The batch below views it
         # without copying and is written again after every refill: the writer copies the bytes to the
         # OS synchronously, so overwriting the block afterwards cannot change what was written.
@@ -143,7 +178,7 @@ class FlightLogWriter:
         self._block[:, self._n] = row
         self._n += 1
         if self._n == self.flush_rows:
-            self._flight.write_batch(self._batch)
+            _write_batch(self._flight, self._batch)
             self._flight_sink.flush()
             self._n = 0
 
@@ -153,7 +188,7 @@ class FlightLogWriter:
             raise ValueError("flight log is closed")
         if not 0 <= severity <= SEVERITY_MAX:
             raise ValueError(f"severity {severity} outside MAV_SEVERITY 0..{SEVERITY_MAX}")
-        self._events.write_batch(pa.RecordBatch.from_arrays(
+        _write_batch(self._events, pa.RecordBatch.from_arrays(
             [pa.array([t_us], pa.int64()), pa.array([severity], pa.int8()), pa.array([text], pa.string())],
             schema=self._event_schema))
         self._events_sink.flush()
@@ -166,7 +201,7 @@ class FlightLogWriter:
         _open_writers.discard(self)
         try:
             if self._n:
-                self._flight.write_batch(self._batch.slice(0, self._n))
+                _write_batch(self._flight, self._batch.slice(0, self._n))
             self._flight.close()
             self._events.close()
         finally:
@@ -182,8 +217,9 @@ class FlightLogWriter:
 
 @dataclass(frozen=True, slots=True)
 class FlightLog:
-    """A loaded log. ``truncated``: a stream ended without its end marker or with an incomplete or
-    unreadable message; ``unread_bytes`` counts what was skipped (under one batch after a kill)."""
+    """A loaded log. ``truncated``: a stream ended without its end marker or with an incomplete,
+    unreadable or damaged (CRC mismatch) message; ``unread_bytes`` counts what was skipped from there (under
+    one batch after a kill)."""
     table: pa.Table
     events: pa.Table
     run: dict
@@ -226,7 +262,7 @@ def _read_stream(path: Path, stream: str) -> _Stream:
     truncated = True
     while True:
         try:
-            batch = reader.read_next_batch()
+            batch, custom = reader.read_next_batch_with_custom_metadata()
             batch.validate(full=True)
         except StopIteration:
             # The reader also stops quietly at a clean end of file without the marker (a killed writer).
@@ -234,6 +270,9 @@ def _read_stream(path: Path, stream: str) -> _Stream:
             break
         except (pa.ArrowException, OSError):
             break
+        if (custom is None or any(c.null_count for c in batch.columns)
+                or custom.get(KEY_CRC) != _batch_crc(batch)):
+            break                                    # damaged: what it and the rest of the file hold is unread
         end = source.tell()
         if batch.num_rows:
             batches.append(batch)
@@ -253,6 +292,8 @@ def _check_schema(path: Path, schema: pa.Schema, stream: str) -> dict:
     if meta.get(KEY_FORMAT) != FORMAT_VERSION.encode():
         raise FlightLogError(f"{path}: unsupported flight log format {meta.get(KEY_FORMAT)!r}, "
                              f"this reader reads {FORMAT_VERSION}")
+    if meta.get(KEY_CRC) != _schema_crc(schema):
+        raise FlightLogError(f"{path}: schema or run metadata damaged (CRC-32 mismatch)")
     if stream == "steps":
         wrong = [n for n, f in zip(names, schema) if f.type != pa.float64()]
         if wrong:
