@@ -6,7 +6,8 @@ error at the origin fix (NED, constant: the datum's own error), horizontal wind 
 The 24-element error state ``δx = (δθ, δv, δp, δb_g, δb_a, δb_baro, δb_gps, δb_gps0, δw)`` (``δθ`` a NED
 rotation vector, ``q_true = exp(δθ) ⊗ q``) lives in a :class:`filterpy.kalman.KalmanFilter`: its ``predict`` runs
 ``P = F P Fᵀ + Q`` every step and its ``update`` the gain and Joseph-form covariance of the GPS vector
-updates (the 50 Hz scalar baro and compass updates use the same algebra on the sparse row, for speed);
+updates (the scalar baro, compass and airspeed updates use the optimal-gain form ``P −= K S Kᵀ`` on the
+sparse row, for speed; ``tests/test_fusion_filterpy.py`` holds them to filterpy's ``update`` within 1e-12);
 after each update the error estimate is injected into the nominal state and zeroed (Solà, "Quaternion
 kinematics for the error-state Kalman filter", 2017, §7).
 
@@ -217,9 +218,10 @@ class ErrorStateEkf:
 
         filterpy's ``KalmanFilter.update`` is bypassed here, for speed only: for a scalar reading it
         builds a dense H, inverts a 1×1 S, forms four 24×24 products for the Joseph form and copies x, P
-        and z — about 35 µs, more than the whole per-cycle budget, at 100 compass and baro fusions per
-        second. The same algebra on the sparse row (K = P hᵀ / S, P −= K S Kᵀ as an in-place BLAS rank-1
-        update; P is symmetric, so its C-ordered buffer is also the Fortran-ordered one) costs ~8 µs.
+        and z — about 23 µs, some 20 % of the filter's cost at 100 compass and baro fusions per second.
+        The optimal-gain form on the sparse row (K = P hᵀ / S, P −= K S Kᵀ as an in-place BLAS rank-1
+        update; P is symmetric, so its C-ordered buffer is also the Fortran-ordered one) costs ~5 µs and
+        equals filterpy's Joseph form to rounding (``tests/test_fusion_filterpy.py``).
         """
         s = innov_sd * innov_sd
         self.inject(pht_list, innov / s)
