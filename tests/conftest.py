@@ -1,30 +1,12 @@
-"""Shared SITL scenario helpers: real MuJoCo physics, real sensors, the autopilot on its own estimate."""
+"""pytest set-up shared by every test: the ``sim`` fixture. Helpers live in importable modules beside it
+(``scenario``, ``mavlink_sitl``, ``mission_gcs``, ``plane_pilot``, ``ins_synth``), found through the
+``pythonpath`` setting in pyproject.toml, so that ``pytest`` and ``python -m pytest`` collect the same."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
-from sitl.simulation import SimConfig, Simulation, WindConfig
-
-HOVER_HEIGHT_M = 10.0
-
-
-def fly_to_hover(sim: Simulation, height_m: float = HOVER_HEIGHT_M, settle_s: float = 5.0) -> None:
-    """Wait for the estimator, take off in GUIDED to ``height_m`` above home and let the hover settle."""
-    ap = sim.autopilot
-    assert sim.wait_until(lambda: ap.estimator.converged and not ap.prearm_failures(), timeout_s=15.0), \
-        f"not armable after 15 s: {ap.prearm_failures()}"
-    assert sim.set_mode("GUIDED").ok
-    assert sim.arm().ok
-    assert sim.takeoff(height_m).ok
-    target_down_m = ap.home_ned_m[2] - height_m
-    assert sim.wait_until(lambda: abs(ap.state.pos_ned_m[2] - target_down_m) < 0.2, timeout_s=height_m / 1.5 + 10)
-    sim.run_for(settle_s)
-
-
-def make_sim(seed: int = 1, wind: WindConfig | None = None, **kw) -> Simulation:
-    return Simulation(SimConfig(seed=seed, speedup=0, wind=wind or WindConfig(), **kw))
+from scenario import make_sim
 
 
 @pytest.fixture
@@ -32,20 +14,3 @@ def sim():
     s = make_sim()
     yield s
     s.close()
-
-
-def record(sim: Simulation, seconds: float, every_steps: int = 1):
-    """Step for ``seconds``; return arrays (t_s, estimate position, truth position, truth quaternion), the
-    estimate and the truth taken at the same instant (the step's sample time)."""
-    n = round(seconds * 1e6 / sim.dt_us)
-    t, est, truth, quat = [], [], [], []
-    for i in range(n):
-        sampled = sim.truth                       # the truth the sensors saw for this step's estimate
-        t_s = sim.time_s
-        sim.step()
-        if i % every_steps == 0:
-            t.append(t_s)
-            est.append(sim.autopilot.state.pos_ned_m.copy())
-            truth.append(sampled.pos_ned_m.copy())
-            quat.append(sampled.quat.copy())
-    return np.array(t), np.array(est), np.array(truth), np.array(quat)

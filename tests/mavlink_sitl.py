@@ -1,4 +1,4 @@
-"""Helpers for the MAVLink tests: the SITL in a background thread, free loopback ports, a pymavlink GCS.
+"""Helpers for the MAVLink tests: the SITL in a background thread, loopback ports, a pymavlink GCS.
 
 Everything is real: the in-process :class:`~sitl.simulation.Simulation` (MuJoCo physics, sensors, EKF)
 paced against the wall clock, real sockets on 127.0.0.1, real pymavlink framing on the client side.
@@ -6,12 +6,15 @@ paced against the wall clock, real sockets on 127.0.0.1, real pymavlink framing 
 
 from __future__ import annotations
 
+import errno
 import math
 import os
+import random
 import socket
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as m
@@ -22,15 +25,43 @@ mavutil.set_dialect("ardupilotmega")
 from sitl.simulation import SimConfig, Simulation
 
 
+def _port_free(port: int, kind: int = socket.SOCK_DGRAM) -> bool:
+    """Whether no socket holds 127.0.0.1:PORT: a bind without SO_REUSEADDR fails while any does, with the
+    option or without it (pymavlink's ``udpin`` sets it)."""
+    with socket.socket(socket.AF_INET, kind) as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError as exc:
+            if exc.errno != errno.EADDRINUSE:
+                raise
+            return False
+    return True
+
+
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A loopback port nothing holds right now, for a process that must be given its port before it binds it.
+
+    Racy by nature (the port is free only when checked): prefer binding port 0 and reading the bound port
+    (``SitlThread.endpoint.local_addresses``, :attr:`Gcs.port`). The port is drawn at random from below the
+    kernel's ephemeral range, so no port-0 bind can take it in the meantime."""
+    low, _ = (int(v) for v in Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split())
+    draw = random.SystemRandom()
+    for _ in range(100):
+        port = draw.randrange(max(1024, low - 12000), low)
+        if _port_free(port, kind):
+            return port
+    raise OSError(errno.EADDRINUSE, "no free loopback port found")
 
 
 class SitlThread:
     """A Simulation with a MAVLink endpoint, running ``sim.run()`` in a daemon thread until closed.
-    An exception in the simulation thread is re-raised by :meth:`close`."""
+
+    Entering returns once the first step has run through every step hook; a simulation that fails before
+    that, or does not get there within ``START_TIMEOUT_S``, raises there. Later, an exception in the
+    simulation thread is re-raised by :meth:`wait`, :meth:`check` and :meth:`close`."""
+
+    START_TIMEOUT_S = 10.0
+    STOP_TIMEOUT_S = 10.0
 
     def __init__(self, urls: list[str], speedup: float = 4.0, signing_key: bytes | None = None, **config):
         config.setdefault("seed", 1)
@@ -38,31 +69,49 @@ class SitlThread:
         self.ap = self.sim.autopilot
         self.endpoint = self.sim.attach_mavlink(urls, signing_key)
         self.error: BaseException | None = None
+        self._stepped = threading.Event()
+        self.sim.step_hooks.append(self._mark_stepped)
         self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _mark_stepped(self, sim: Simulation) -> None:
+        if not self._stepped.is_set():
+            self._stepped.set()
 
     def _run(self) -> None:
         try:
             self.sim.run()
-        except BaseException as exc:       # noqa: BLE001 — handed to the test thread by close()
+        except BaseException as exc:       # noqa: BLE001 — handed to the test thread by check()
             self.error = exc
 
     def __enter__(self) -> "SitlThread":
         self._thread.start()
-        deadline = time.monotonic() + 10
-        while self.sim.t_us == 0 and time.monotonic() < deadline:
-            time.sleep(0.001)
+        deadline = time.monotonic() + self.START_TIMEOUT_S
+        while not self._stepped.wait(0.01):
+            if not self._thread.is_alive():
+                self.close()               # raises the simulation's exception
+                raise RuntimeError("the simulation ended before its first step")
+            if time.monotonic() > deadline:
+                self.close()
+                raise TimeoutError(f"the simulation did not complete a step within {self.START_TIMEOUT_S} s")
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
+    def check(self) -> None:
+        """Re-raise the simulation thread's exception, if it had one."""
+        if self.error is not None:
+            raise self.error
+
     def close(self) -> None:
+        deadline = time.monotonic() + self.STOP_TIMEOUT_S
         while self._thread.is_alive():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the simulation thread did not stop within {self.STOP_TIMEOUT_S} s")
             self.sim.stop()
             self._thread.join(0.2)
         self.sim.close()
-        if self.error is not None:
-            raise self.error
+        self.check()
 
     def wait(self, condition: Callable[[], bool], timeout_s: float, step_s: float = 0.01) -> bool:
         """Wait (wall time) until ``condition()`` holds."""
@@ -70,8 +119,7 @@ class SitlThread:
         while time.monotonic() < deadline:
             if condition():
                 return True
-            if self.error is not None:
-                raise self.error
+            self.check()
             time.sleep(step_s)
         return condition()
 
@@ -85,6 +133,20 @@ class SitlThread:
         return float(self.ap.home_ned_m[2] - self.sim.truth.pos_ned_m[2])
 
 
+def listen_udp(port: int, timeout_s: float = 30.0) -> "Gcs":
+    """A :class:`Gcs` on ``udpin:127.0.0.1:PORT`` that holds the port alone, for a port fixed in advance (a
+    default link). While another socket holds it, binding waits, up to ``timeout_s`` (then EADDRINUSE).
+    Once bound, the socket's SO_REUSEADDR is cleared, so no later socket can share the port."""
+    deadline = time.monotonic() + timeout_s
+    while not _port_free(port):
+        if time.monotonic() > deadline:
+            raise OSError(errno.EADDRINUSE, f"127.0.0.1:{port} stayed in use for {timeout_s} s")
+        time.sleep(0.2)
+    gcs = Gcs(f"udpin:127.0.0.1:{port}")
+    gcs.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
+    return gcs
+
+
 class Gcs:
     """A pymavlink client (system 255, like MAVProxy) with command/ack helpers."""
 
@@ -94,6 +156,11 @@ class Gcs:
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
         self.mav = self.conn.mav
+
+    @property
+    def port(self) -> int:
+        """The local port of the connection's socket (the real one where a ``udpin`` URL asked for port 0)."""
+        return self.conn.port.getsockname()[1]
 
     def close(self) -> None:
         self.conn.close()

@@ -1,8 +1,11 @@
-"""The command line a user meets first: help, version, bad input, a real run, a killed run."""
+"""The command line a user meets first: help, version, bad input, a real run, a killed run. Runs here listen on
+an ephemeral port (``--mavlink udpin:127.0.0.1:0``) rather than sending to the default 14550 and 14540,
+which belong to the README's tests (tests/test_readme.py)."""
 
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -14,6 +17,7 @@ import flightstack
 from flightstack.logs.flight_log import read_flight_log
 
 CLI = [sys.executable, "-m", "flightstack.cli"]
+QUIET_LINK = ["--mavlink", "udpin:127.0.0.1:0"]
 
 
 def run(*args, timeout=120):
@@ -43,9 +47,10 @@ def test_bad_arguments_exit_2_with_a_clear_message(args, message):
 
 def test_sitl_runs_for_duration_and_writes_a_log(tmp_path):
     out = run("sitl", "--vehicle", "quad", "--speedup", "0", "--duration", "5", "--seed", "2",
-              "--log-dir", str(tmp_path), "--demo")
+              "--log-dir", str(tmp_path), "--demo", *QUIET_LINK)
     assert out.returncode == 0, out.stderr
-    assert "Mode GUIDED" in out.stdout and "Arming motors" in out.stdout
+    for event in ("Mode GUIDED", "Arming motors"):                 # whole event lines: "[  2.21s] INFO: Mode GUIDED"
+        assert re.search(rf"^\[\s*[\d.]+s\] INFO: {event}$", out.stdout, re.MULTILINE), out.stdout
     (folder,) = tmp_path.iterdir()
     log = read_flight_log(folder)
     assert not log.truncated
@@ -54,7 +59,7 @@ def test_sitl_runs_for_duration_and_writes_a_log(tmp_path):
 
 
 def test_kill_9_mid_flight_loses_at_most_one_second(tmp_path):
-    proc = subprocess.Popen([*CLI, "sitl", "--speedup", "1", "--log-dir", str(tmp_path), "--demo"],
+    proc = subprocess.Popen([*CLI, "sitl", "--speedup", "1", "--log-dir", str(tmp_path), "--demo", *QUIET_LINK],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60

@@ -19,7 +19,7 @@ from flightstack.commander.modes import CopterMode
 from flightstack.estimation.health import EstimatorFlags, InsStatus
 from flightstack.frames import quat_to_euler
 from sitl.simulation import Simulation
-from tests.conftest import fly_to_hover, make_sim
+from scenario import fly_to_hover, make_sim
 
 
 @dataclass

@@ -8,7 +8,7 @@ import pytest
 from flightstack.control.attitude import AttitudeP
 from flightstack.control.loop import ControlLoop
 from flightstack.control.setpoints import RateSetpoint
-from tests.conftest import fly_to_hover, make_sim, record
+from scenario import fly_to_hover, make_sim, record
 
 
 class SoftAttitude:

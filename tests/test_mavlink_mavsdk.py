@@ -1,19 +1,17 @@
 """MAVSDK (the PyPI package, unmodified) against the endpoint as against ArduPilot: discovery, health,
-parameters (float and int, get and set), arm, takeoff to its set altitude, goto, land."""
+parameters (float and int, get and set), arm, takeoff to its set altitude, goto, land. The vehicle listens on
+an ephemeral port; MAVSDK dials out to it."""
 
 from __future__ import annotations
 
 import time
 
-import pytest
+from mavsdk import ComponentType, Configuration, Mavsdk
+from mavsdk.plugins.action import Action
+from mavsdk.plugins.param import Param
+from mavsdk.plugins.telemetry import Telemetry
 
-from mavlink_sitl import SitlThread, free_port
-
-mavsdk = pytest.importorskip("mavsdk")
-from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.plugins.action import Action  # noqa: E402
-from mavsdk.plugins.param import Param  # noqa: E402
-from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
+from mavlink_sitl import SitlThread
 
 
 def _until(condition, timeout_s: float) -> bool:
@@ -26,11 +24,10 @@ def _until(condition, timeout_s: float) -> bool:
 
 
 def test_mavsdk_params_and_a_hop():
-    port = free_port()
-    with SitlThread([f"udpout:127.0.0.1:{port}"], speedup=2.0) as sitl:
+    with SitlThread(["udpin:127.0.0.1:0"], speedup=2.0) as sitl:
         sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
-            sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            sdk.add_any_connection(f"udpout://127.0.0.1:{sitl.endpoint.local_addresses[0][1]}")
             system = sdk.first_autopilot(10.0)
             assert system is not None
             telemetry, action, param = Telemetry(system), Action(system), Param(system)

@@ -1,11 +1,15 @@
 """Offboard control and joystick input over MAVLink, in one flight: velocity streams whose timeout runs on
 wall time, position targets in the local, body and global frames, commands that move the vehicle,
-attitude targets, MANUAL_CONTROL and RC_CHANNELS_OVERRIDE, and refusals of invalid setpoints."""
+attitude targets, MANUAL_CONTROL and RC_CHANNELS_OVERRIDE, and refusals of invalid setpoints.
+
+Each test starts from a GUIDED hover it establishes itself (so each passes alone and in any order), and
+streams for a span of sim time rather than of wall time (the pace the loop achieves varies)."""
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -54,25 +58,61 @@ def _settle(sitl, target, tol_m: float = 0.5, timeout_s: float = 15.0) -> None:
     assert sitl.wait(lambda: np.linalg.norm(_pos(sitl) - target) < tol_m, timeout_s), (_pos(sitl), target)
 
 
+def _guided_hover(sitl: SitlThread, gcs: Gcs, height_m: float = 5.0) -> None:
+    """GUIDED, airborne and holding still where it is (taking off again if an earlier test left it landed)."""
+    gcs.drain()                                              # a full receive buffer would drop the ACK
+    ack = gcs.command(m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, CopterMode.GUIDED)
+    assert ack is not None and ack.result == m.MAV_RESULT_ACCEPTED
+    if not sitl.ap.armed or sitl.ap.landed:
+        assert gcs.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
+        assert gcs.command(m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, height_m).result == m.MAV_RESULT_ACCEPTED
+        assert sitl.wait(lambda: abs(sitl.altitude_m - height_m) < 0.2, 20)
+    _goto_local(gcs, sitl.ap.state.pos_ned_m.copy())
+    assert sitl.wait(lambda: np.linalg.norm(sitl.sim.truth.vel_ned_mps) < 0.3 and sitl.ap.pilot is None, 15)
+
+
+def _stream_for(sitl: SitlThread, sim_s: float, send: Callable[[], None], period_s: float,
+                timeout_s: float = 60.0) -> None:
+    """Call ``send()`` every ``period_s`` of wall time until ``sim_s`` of sim time have passed."""
+    end_us = sitl.sim.t_us + round(sim_s * 1e6)
+    deadline = time.monotonic() + timeout_s
+    while sitl.sim.t_us < end_us:
+        assert time.monotonic() < deadline, "the simulation stopped advancing"
+        sitl.check()
+        send()
+        time.sleep(period_s)
+
+
 def test_velocity_stream_keeps_going_on_wall_time_then_holds(flight):
     sitl, gcs = flight
-    start = _pos(sitl)
-    t_end = time.monotonic() + 2.0
-    while time.monotonic() < t_end:                          # 4 Hz of wall time = 1 Hz of sim time
+    _guided_hover(sitl, gcs)
+    timeout_s = sitl.sim.params["GUID_TIMEOUT"]
+    start, sim0_us = _pos(sitl), sitl.sim.t_us
+    sent_s = [0.0]
+
+    def north() -> None:
+        sent_s[0] = time.monotonic()                         # just before sending: the vehicle hears it later
         gcs.mav.set_position_target_local_ned_send(0, 1, 1, m.MAV_FRAME_LOCAL_NED, VEL_ONLY, 0, 0, 0,
                                                    1.5, 0, 0, 0, 0, 0, 0, 0)
-        time.sleep(0.25)
+
+    _stream_for(sitl, 6.0, north, 0.25)                      # 4 Hz of wall time
+    streamed_s, last_sim_us = (sitl.sim.t_us - sim0_us) * 1e-6, sitl.sim.t_us
     moved = _pos(sitl) - start
-    assert moved[0] > 6.0 and abs(moved[1]) < 1.0
-    time.sleep(1.5)                  # 6 s of sim without a setpoint (GUID_TIMEOUT 3 s) but 1.5 s of wall time
-    assert sitl.sim.truth.vel_ned_mps[0] > 1.0
-    time.sleep(2.5)                  # past GUID_TIMEOUT of wall time: the vehicle holds position
-    assert sitl.wait(lambda: np.linalg.norm(sitl.sim.truth.vel_ned_mps) < 0.3, 10)
+    assert moved[0] > 1.5 * (streamed_s - 2.0) and abs(moved[1]) < 1.0, (moved, streamed_s)   # 2 s to speed up
+    assert abs(sitl.sim.truth.vel_ned_mps[0] - 1.5) < 0.3
+    # More than GUID_TIMEOUT of sim time without a setpoint, but less of wall time: still going.
+    assert sitl.wait(lambda: sitl.sim.t_us - last_sim_us > (timeout_s + 1.0) * 1e6, 10)
+    still_mps = sitl.sim.truth.vel_ned_mps[0]
+    quiet_s = time.monotonic() - sent_s[0]
+    assert quiet_s < timeout_s, f"the loop ran too slowly ({quiet_s:.1f} s of wall time) to tell the clocks apart"
+    assert still_mps > 1.0
+    assert sitl.wait(lambda: np.linalg.norm(sitl.sim.truth.vel_ned_mps) < 0.3, timeout_s + 10)   # then holds
     assert sitl.ap.mode == CopterMode.GUIDED
 
 
 def test_position_targets_in_local_body_and_global_frames(flight):
     sitl, gcs = flight
+    _guided_hover(sitl, gcs)
     home = sitl.ap.home_ned_m
     target = home + np.array([2.0, 2.0, -6.0])
     _goto_local(gcs, target)
@@ -101,15 +141,18 @@ def test_position_targets_in_local_body_and_global_frames(flight):
 
 def test_attitude_target(flight):
     sitl, gcs = flight
+    _guided_hover(sitl, gcs)
     hover = sitl.ap.hover.value
     q = quat_to_wxyz(quat_from_euler(math.radians(6.0), 0.0, quat_to_euler(sitl.sim.truth.quat)[2]))
-    rolls = []
-    t_end = time.monotonic() + 1.0
-    while time.monotonic() < t_end:
+    rolls = []                                               # (sim s, roll deg)
+
+    def tilt() -> None:
         gcs.mav.set_attitude_target_send(0, 1, 1, 0b00000011, q, 0, 0, 0, hover)
-        rolls.append(math.degrees(quat_to_euler(sitl.sim.truth.quat)[0]))
-        time.sleep(0.1)
-    assert abs(np.median(rolls[-4:]) - 6.0) < 1.5
+        rolls.append((sitl.sim.time_s, math.degrees(quat_to_euler(sitl.sim.truth.quat)[0])))
+
+    _stream_for(sitl, 4.0, tilt, 0.1)
+    settled = [roll for t_s, roll in rolls if t_s > rolls[-1][0] - 1.5]       # the last 1.5 s of sim time
+    assert abs(np.median(settled) - 6.0) < 1.5, rolls
     here = _pos(sitl)
     _goto_local(gcs, here)
     assert sitl.wait(lambda: abs(math.degrees(quat_to_euler(sitl.sim.truth.quat)[0])) < 2, 10)
@@ -132,6 +175,7 @@ def test_attitude_target(flight):
 ])
 def test_invalid_setpoints_are_refused_and_reported(flight, send, complaint):
     sitl, gcs = flight
+    _guided_hover(sitl, gcs)
     before = _pos(sitl)
     gcs.drain()
     send(gcs)
@@ -141,13 +185,15 @@ def test_invalid_setpoints_are_refused_and_reported(flight, send, complaint):
 
 def test_joystick_manual_control_and_rc_override(flight):
     sitl, gcs = flight
+    _guided_hover(sitl, gcs)
     assert gcs.set_mode("LOITER").result == m.MAV_RESULT_ACCEPTED
     yaw = quat_to_euler(sitl.sim.truth.quat)[2]
     start = _pos(sitl)
-    t_end = time.monotonic() + 1.5
-    while time.monotonic() < t_end:
-        gcs.mav.manual_control_send(1, 600, 0, 500, 0, 0)                # pitch forward, throttle centred
-        time.sleep(0.1)
+
+    def forward_stick() -> None:                             # pitch forward, throttle centred
+        gcs.mav.manual_control_send(1, 600, 0, 500, 0, 0)
+
+    _stream_for(sitl, 6.0, forward_stick, 0.1)
     pilot = sitl.ap.pilot
     assert (pilot.pitch, pilot.roll, pilot.throttle, pilot.yaw) == (0.6, 0.0, 0.5, 0.0)
     moved = _pos(sitl) - start

@@ -7,12 +7,13 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as m
 
-from mavlink_sitl import Gcs, SitlThread, free_port
+from mavlink_sitl import Gcs, SitlThread
 
 
 def test_pymavlink_script_flies_a_full_sortie():
-    port = free_port()
-    with SitlThread([f"udpout:127.0.0.1:{port}"], speedup=4.0) as sitl, Gcs(f"udpin:127.0.0.1:{port}") as gcs:
+    """The script listens (on a port of its own, bound before the vehicle starts) and the vehicle sends to
+    it, as PX4 SITL's default link does."""
+    with Gcs("udpin:127.0.0.1:0") as gcs, SitlThread([f"udpout:127.0.0.1:{gcs.port}"], speedup=4.0) as sitl:
         hb = gcs.wait_heartbeat()
         assert (hb.type, hb.autopilot) == (m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_ARDUPILOTMEGA)
         assert hb.base_mode & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and hb.custom_mode == 0     # STABILIZE

@@ -1,5 +1,6 @@
 """Hostile input: random bytes, truncated frames, bad CRCs, unknown message ids, oversized datagrams and a
-5,000 msg/s flood on the link while hovering — the vehicle holds its hover and keeps answering."""
+flood of them (up to 5,000 datagrams/s) on the link while hovering — the vehicle holds its hover, keeps
+answering and counts every datagram."""
 
 from __future__ import annotations
 
@@ -7,14 +8,19 @@ import socket
 import statistics
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as m
 
 from flightstack.mavlink.link import Link
+from flightstack.mavlink.transport import MAX_DATAGRAM_BYTES, MAX_DATAGRAMS_PER_POLL
 from mavlink_sitl import Gcs, SitlThread
 
 HOVER_M = 5.0
+FLOOD_DATAGRAMS = 20_000
+FLOOD_RATE_HZ = 5000.0
+IN_FLIGHT = 2 * MAX_DATAGRAMS_PER_POLL    # more than one poll takes, a fraction of the socket's buffer
 
 
 def _encoder() -> m.MAVLink:
@@ -72,10 +78,116 @@ def test_link_parser_survives_malformed_input_and_resyncs():
     assert [msg.get_type() for msg in link.receive(heartbeat)] == ["HEARTBEAT"]   # ... and the next one parses
 
 
+def _expected_counts(datagrams: list[bytes]) -> np.ndarray:
+    """(messages, bad, unknown) counters of a link after each of ``datagrams`` (row 0: none yet), from a
+    Link of our own fed the same bytes the vehicle reads (cut at MAX_DATAGRAM_BYTES, as its recvfrom)."""
+    ref = Link("reference", lambda b: True, True, 1, 1)
+    rows = [(0, 0, 0)]
+    for d in datagrams:
+        ref.receive(d[:MAX_DATAGRAM_BYTES])
+        rows.append((ref.rx_messages, ref.rx_bad, ref.rx_unknown))
+    return np.array(rows)
+
+
+class Flood:
+    """``datagrams`` sent from a thread of their own at up to FLOOD_RATE_HZ (wall), never more than
+    IN_FLIGHT ahead of what the vehicle's link for the flooding socket has counted — so the vehicle always
+    has a backlog when it can't keep up, but the kernel never drops one and every datagram can be
+    accounted for. It gives up (``stalled``) when the count stops growing for STALL_S with datagrams out."""
+
+    STALL_S = 5.0
+
+    def __init__(self, sitl: SitlThread, datagrams: list[bytes]):
+        self.sitl, self.datagrams = sitl, datagrams
+        self.expected = _expected_counts(datagrams)
+        self._expected_total = self.expected.sum(axis=1)
+        self.sent = 0
+        self.stalled = False
+        self.error: BaseException | None = None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self._name = f"<-127.0.0.1:{self.sock.getsockname()[1]}"
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def link(self) -> Link | None:
+        return next((lk for lk in self.sitl.endpoint.links if lk.name.endswith(self._name)), None)
+
+    def counted(self) -> int:
+        """Datagrams the vehicle has fully counted (the counters only grow, by at least one per datagram)."""
+        link = self.link()
+        if link is None:
+            return 0
+        total = link.rx_messages + link.rx_bad + link.rx_unknown
+        return int(np.searchsorted(self._expected_total, total, side="right")) - 1
+
+    def _run(self) -> None:
+        try:
+            target = ("127.0.0.1", self.sitl.endpoint.local_addresses[0][1])
+            t0 = progress_s = time.monotonic()
+            last = 0
+            while not self.stalled and not self._stop.is_set():
+                counted = self.counted()
+                if counted == len(self.datagrams):
+                    break
+                if counted != last:
+                    last, progress_s = counted, time.monotonic()
+                self.stalled = time.monotonic() - progress_s > self.STALL_S
+                due = min(len(self.datagrams), int((time.monotonic() - t0) * FLOOD_RATE_HZ), counted + IN_FLIGHT)
+                while self.sent < due:
+                    self.sock.sendto(self.datagrams[self.sent], target)
+                    self.sent += 1
+                time.sleep(0.002)
+        except BaseException as exc:        # noqa: BLE001 — re-raised on leaving the with block
+            self.error = exc
+
+    def __enter__(self) -> "Flood":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(5.0)
+        self.sock.close()
+        assert not self._thread.is_alive(), "flood thread did not stop"
+        if self.error is not None:
+            raise self.error
+
+    def finished(self) -> bool:
+        """All counted, stalled or failed: the thread has ended."""
+        return not self._thread.is_alive()
+
+
+def _serve(sitl: SitlThread, gcs: Gcs, until: Callable[[], bool], timeout_s: float) -> dict:
+    """Until ``until()`` (at most ``timeout_s`` of wall time): a REQUEST_MESSAGE every 0.25 s with the
+    command protocol's retries, the truth height sampled every 10 ms, and the loop's pace (sim s / wall s)."""
+    alts, latencies, unanswered = [], [], 0
+    sim0, wall0 = sitl.sim.t_us, time.monotonic()
+    next_cmd = wall0
+    while not until() and time.monotonic() - wall0 < timeout_s:
+        sitl.check()
+        alts.append(sitl.altitude_m)
+        if time.monotonic() >= next_cmd:
+            next_cmd += 0.25
+            t = time.monotonic()
+            ack = gcs.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout_s=1.5, tries=3)
+            if ack is None or ack.result != m.MAV_RESULT_ACCEPTED:
+                unanswered += 1
+            else:
+                latencies.append(time.monotonic() - t)
+        time.sleep(0.01)
+    wall_s = time.monotonic() - wall0
+    return dict(alts=alts, latencies=latencies, unanswered=unanswered, wall_s=wall_s,
+                pace=(sitl.sim.t_us - sim0) * 1e-6 / wall_s)
+
+
 def test_flood_while_hovering_keeps_the_hover_and_the_answers():
-    with SitlThread(["udpin:127.0.0.1:0"], speedup=1.0) as sitl:
-        port = sitl.endpoint.local_addresses[0][1]
-        gcs = Gcs(f"udpout:127.0.0.1:{port}")
+    """FLOOD_DATAGRAMS hostile datagrams from another port while hovering at --speedup 1. Judged against the
+    same hover without the flood, measured just before in the same run: the hover and the mode hold, every
+    command is answered and about as fast, the loop keeps its pace, and the vehicle's counters account
+    for every datagram."""
+    with SitlThread(["udpin:127.0.0.1:0"], speedup=1.0) as sitl, \
+            Gcs(f"udpout:127.0.0.1:{sitl.endpoint.local_addresses[0][1]}") as gcs:
         gcs.mav.heartbeat_send(m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         gcs.wait_heartbeat()
         sitl.wait_armable()
@@ -83,51 +195,23 @@ def test_flood_while_hovering_keeps_the_hover_and_the_answers():
         assert gcs.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
         assert gcs.command(m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, HOVER_M).result == m.MAV_RESULT_ACCEPTED
         assert sitl.wait(lambda: abs(sitl.altitude_m - HOVER_M) < 0.1, 20)
-        time.sleep(2.0)
 
         pool = hostile_pool(np.random.default_rng(3))
-        stop = threading.Event()
-        sent = [0]
-
-        def flood() -> None:                     # 5,000 datagrams per second from another port, loopback only
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                t0 = time.monotonic()
-                while not stop.is_set():
-                    due = int((time.monotonic() - t0) * 5000)
-                    while sent[0] < due:
-                        s.sendto(pool[sent[0] % len(pool)], ("127.0.0.1", port))
-                        sent[0] += 1
-                    time.sleep(0.002)
-
-        flooder = threading.Thread(target=flood, daemon=True)
-        alts, latencies, unanswered = [], [], 0
-        sim0, wall0 = sitl.sim.t_us, time.monotonic()
-        flooder.start()
-        try:
-            next_cmd = time.monotonic()
-            while time.monotonic() - wall0 < 6.0:
-                alts.append(sitl.altitude_m)
-                if time.monotonic() >= next_cmd:
-                    next_cmd += 0.25
-                    t = time.monotonic()
-                    ack = gcs.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                                      timeout_s=1.5, tries=3)          # the command protocol's retries
-                    if ack is None or ack.result != m.MAV_RESULT_ACCEPTED:
-                        unanswered += 1
-                    else:
-                        latencies.append(time.monotonic() - t)
-                time.sleep(0.01)
-        finally:
-            stop.set()
-            flooder.join()
-        wall = time.monotonic() - wall0
-        rate = sent[0] / wall
-        links = sitl.endpoint.links
-        assert rate > 4500, rate
+        flood = Flood(sitl, [pool[i % len(pool)] for i in range(FLOOD_DATAGRAMS)])
+        calm = _serve(sitl, gcs, lambda: False, 3.0)
+        with flood:
+            stormy = _serve(sitl, gcs, flood.finished, 120.0)
+        assert calm["unanswered"] == stormy["unanswered"] == 0, (calm, stormy)
+        assert len(calm["latencies"]) >= 8 and len(stormy["latencies"]) >= 8   # both spans long enough
+        calm_s, stormy_s = statistics.median(calm["latencies"]), statistics.median(stormy["latencies"])
+        print(f"\nflood: {FLOOD_DATAGRAMS} datagrams in {stormy['wall_s']:.1f} s, pace {stormy['pace']:.3f} "
+              f"(calm {calm['pace']:.3f}), median answer {1e3 * stormy_s:.1f} ms (calm {1e3 * calm_s:.1f} ms)")
+        assert flood.counted() == FLOOD_DATAGRAMS and not flood.stalled, (flood.sent, flood.counted())
+        link = flood.link()
+        np.testing.assert_array_equal((link.rx_messages, link.rx_bad, link.rx_unknown), flood.expected[-1])
+        alts = calm["alts"] + stormy["alts"]
         assert max(abs(a - alts[0]) for a in alts) < 0.3      # the hover is undisturbed (the height above
         assert abs(alts[0] - HOVER_M) < 0.6                   # home itself carries the estimate's error)
-        assert unanswered == 0 and statistics.median(latencies) < 0.05, (unanswered, latencies)
-        assert (sitl.sim.t_us - sim0) * 1e-6 > 0.8 * wall                 # the loop kept (near) wall-clock pace
-        assert sum(lk.rx_bad for lk in links) > 1000 and sum(lk.rx_unknown for lk in links) > 500
+        assert stormy_s < calm_s + 0.05, (stormy_s, calm_s)
+        assert stormy["pace"] > 0.8 * calm["pace"], (stormy["pace"], calm["pace"])
         assert sitl.endpoint.handler_errors == 0 and sitl.ap.mode.name == "GUIDED" and sitl.ap.armed
-        gcs.close()

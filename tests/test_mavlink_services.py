@@ -1,12 +1,15 @@
 """The MAVLink microservices on the ground: identity, command results, stream rates, parameters, STATUSTEXT,
-several clients on UDP and TCP, and the tlog. One SITL serves the whole module (disarmed throughout)."""
+several clients on UDP and TCP, and the tlog. One SITL serves the whole module (disarmed throughout); each
+test leaves it as it found it (mode, parameters, no TCP clients), so they pass alone and in any order."""
 
 from __future__ import annotations
 
 import math
+import select
 import socket
 import threading
 import time
+from collections.abc import Callable
 
 import pytest
 from pymavlink import mavutil
@@ -15,7 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as m
 from flightstack.mavlink.endpoint import DEFAULT_URLS, MavlinkEndpoint
 from flightstack.mavlink.tlog import TLOG_FILE
 from flightstack.mavlink.transport import MAX_TCP_CLIENTS, parse_url
-from mavlink_sitl import Gcs, SitlThread, free_port
+from mavlink_sitl import Gcs, SitlThread, listen_udp
 
 
 @pytest.fixture(scope="module")
@@ -24,6 +27,17 @@ def sitl(tmp_path_factory):
     with SitlThread(["udpin:127.0.0.1:0", "tcpin:127.0.0.1:0"], speedup=4.0, log_dir=log_dir) as s:
         s.wait_armable()
         yield s
+
+
+@pytest.fixture
+def store(sitl):
+    """The module SITL's parameters, put back as they were after the test."""
+    store = sitl.sim.params
+    before = store.as_dict()
+    yield store
+    for name, value in before.items():
+        if store[name] != value:
+            store.set(name, value)
 
 
 def _udp(sitl) -> Gcs:
@@ -47,11 +61,7 @@ def test_default_links_and_url_parsing():
 
 
 def test_default_link_sends_to_14550_like_px4_sitl():
-    try:
-        gcs = Gcs("udpin:127.0.0.1:14550")
-    except OSError:
-        pytest.skip("127.0.0.1:14550 is in use on this machine")
-    with gcs, SitlThread(list(DEFAULT_URLS), speedup=2.0) as sitl:
+    with listen_udp(14550) as gcs, SitlThread(list(DEFAULT_URLS), speedup=2.0) as sitl:
         hb = gcs.wait_heartbeat(5)
         assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == m.MAV_COMP_ID_AUTOPILOT1
         assert [t.url.kind for t in sitl.endpoint.transports] == ["udpout", "udpout"]
@@ -97,6 +107,7 @@ def test_identity_and_capabilities(sitl):
 
 def test_command_results(sitl):
     with _udp(sitl) as gcs:
+        assert gcs.set_mode("STABILIZE").result == m.MAV_RESULT_ACCEPTED                            # from any state
         assert gcs.command(m.MAV_CMD_DO_SET_SERVO, 1, 1500).result == m.MAV_RESULT_UNSUPPORTED
         assert gcs.command(m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5).result == m.MAV_RESULT_DENIED   # STABILIZE
         text = gcs.recv("STATUSTEXT", 3, lambda t: "NAV_TAKEOFF" in t.text)
@@ -156,8 +167,7 @@ def test_stream_rates_follow_set_message_interval_and_request_data_stream(sitl):
         assert _attitude_spacing_ms(gcs) == 100
 
 
-def test_parameter_set_refusals_and_broadcast(sitl):
-    store = sitl.sim.params
+def test_parameter_set_refusals_and_broadcast(sitl, store):
     with _udp(sitl) as gcs, _tcp(sitl) as other:
         gcs.mav.param_set_send(1, 1, b"RTL_ALT", 22.5, m.MAV_PARAM_TYPE_REAL32)
         for client in (gcs, other):
@@ -177,20 +187,18 @@ def test_parameter_set_refusals_and_broadcast(sitl):
         assert value.param_type == m.MAV_PARAM_TYPE_INT32 and value.param_value == 5.0   # C-cast encoding
         store.set("FS_GCS_ENABLE", 1)                                     # a change made outside MAVLink ...
         assert gcs.recv("PARAM_VALUE", 3, lambda p: p.param_id == "FS_GCS_ENABLE").param_value == 1.0  # ... too
-        store.set("RTL_ALT", 15.0)
 
 
 def test_parameters_persist_across_a_restart(tmp_path):
     path = tmp_path / "vehicle.parm"
-    port = free_port()
-    with SitlThread([f"udpout:127.0.0.1:{port}"], speedup=2.0, params_path=path), \
-            Gcs(f"udpin:127.0.0.1:{port}") as gcs:
+    with Gcs("udpin:127.0.0.1:0") as gcs, SitlThread([f"udpout:127.0.0.1:{gcs.port}"], speedup=2.0,
+                                                      params_path=path):
         gcs.wait_heartbeat()
         gcs.mav.param_set_send(1, 1, b"WPNAV_SPEED", 7.25, m.MAV_PARAM_TYPE_REAL32)
         assert gcs.recv("PARAM_VALUE", 3, lambda p: p.param_id == "WPNAV_SPEED").param_value == 7.25
     assert "WPNAV_SPEED 7.25" in path.read_text()
-    with SitlThread([f"udpout:127.0.0.1:{port}"], speedup=2.0, params_path=path), \
-            Gcs(f"udpin:127.0.0.1:{port}") as gcs:
+    with Gcs("udpin:127.0.0.1:0") as gcs, SitlThread([f"udpout:127.0.0.1:{gcs.port}"], speedup=2.0,
+                                                      params_path=path):
         gcs.wait_heartbeat()
         gcs.mav.param_request_read_send(1, 1, b"WPNAV_SPEED", -1)
         assert gcs.recv("PARAM_VALUE", 3, lambda p: p.param_id == "WPNAV_SPEED").param_value == 7.25
@@ -201,57 +209,86 @@ def test_long_statustext_is_chunked(sitl):
     with _udp(sitl) as gcs:
         sitl.ap.events.emit(sitl.ap.t_us, 2, text)
         chunks = []
-        while True:
+        while not chunks or len(chunks[-1].text) >= 50:        # a full chunk: more follow
+            assert len(chunks) < 10, [c.text for c in chunks]
             msg = gcs.recv("STATUSTEXT", 3, lambda t: t.id != 0)
             assert msg is not None and msg.severity == 2
             chunks.append(msg)
-            if len(msg.text) < 50:
-                break
         assert [c.chunk_seq for c in chunks] == list(range(len(chunks))) and len({c.id for c in chunks}) == 1
         assert "".join(c.text for c in chunks) == text
 
 
-def _closed_by_peer(sock: socket.socket) -> bool:
-    sock.settimeout(0.5)
-    try:
-        return sock.recv(65536) == b""
-    except ConnectionResetError:
-        return True
-    except TimeoutError:
-        return False
+def _fates(socks: list[socket.socket], timeout_s: float) -> list[str | None]:
+    """What the vehicle did with each TCP client: "served" once it sends the client data, "closed" if it
+    closes the connection first (EOF or reset); None where neither happened within ``timeout_s``."""
+    fates: list[str | None] = [None] * len(socks)
+    deadline = time.monotonic() + timeout_s
+    while None in fates and (left := deadline - time.monotonic()) > 0:
+        ready, _, _ = select.select([s for s, f in zip(socks, fates) if f is None], [], [], left)
+        for sock in ready:
+            try:
+                data = sock.recv(65536)
+            except ConnectionResetError:
+                data = b""
+            fates[socks.index(sock)] = "served" if data else "closed"
+    return fates
+
+
+def _sim_rate(sitl: SitlThread, condition: Callable[[], bool], min_wall_s: float, timeout_s: float) -> float:
+    """Sim seconds per wall second while waiting (at least ``min_wall_s``) until ``condition()`` holds."""
+    sim0, wall0 = sitl.sim.t_us, time.monotonic()
+    assert sitl.wait(lambda: time.monotonic() - wall0 >= min_wall_s and condition(), timeout_s)
+    return (sitl.sim.t_us - sim0) * 1e-6 / (time.monotonic() - wall0)
+
+
+def _tcp_links(sitl: SitlThread) -> list:
+    return [lk for lk in sitl.endpoint.links if not lk.datagram]
 
 
 def test_many_clients_and_a_stalled_one(sitl):
+    """At most MAX_TCP_CLIENTS TCP clients are served; every connection beyond them is closed at once, none
+    is left hanging. A client that never reads has its telemetry dropped and thinned, not queued, and the
+    loop keeps the pace it had before (measured in the same run, the vehicle serving the same clients)."""
     tcp_port = sitl.endpoint.local_addresses[1][1]
     clients = [_udp(sitl), _udp(sitl), _tcp(sitl)]
     stalled = socket.socket()
-    stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    stalled.connect(("127.0.0.1", tcp_port))                            # connects, never reads ...
-    stalled.sendall(m.MAVLink_request_data_stream_message(1, 1, m.MAV_DATA_STREAM_ALL, 100, 1)
-                    .pack(m.MAVLink(None, 255, 190)))                    # ... but asks for everything at 100 Hz
-    extra = [socket.create_connection(("127.0.0.1", tcp_port)) for _ in range(MAX_TCP_CLIENTS)]
+    extra: list[socket.socket] = []
     try:
-        t0 = sitl.sim.t_us
-        time.sleep(3.0)                                                  # the stalled client's buffers fill up
-        assert (sitl.sim.t_us - t0) * 1e-6 > 3.0 * 4 * 0.7              # the loop kept its pace (speedup 4)
-        for i, gcs in enumerate(clients):
+        free_rate = _sim_rate(sitl, lambda: True, 1.0, 5.0)
+        stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        stalled.settimeout(10.0)
+        stalled.connect(("127.0.0.1", tcp_port))                        # connects, never reads ...
+        stalled.sendall(m.MAVLink_request_data_stream_message(1, 1, m.MAV_DATA_STREAM_ALL, 100, 1)
+                        .pack(m.MAVLink(None, 255, 190)))                # ... but asks for everything at 100 Hz
+        name = f"<-127.0.0.1:{stalled.getsockname()[1]}"
+        assert sitl.wait(lambda: any(lk.name.endswith(name) for lk in sitl.endpoint.links), 5)
+        stalled_link = next(lk for lk in sitl.endpoint.links if lk.name.endswith(name))
+        stalled_rate = _sim_rate(sitl, lambda: stalled_link.tx_dropped > 0 and stalled_link.stream_skipped > 0,
+                                 2.0, 20.0)                              # dropped and thinned, not queued
+        assert stalled_rate > 0.5 * free_rate, (stalled_rate, free_rate)   # the loop never waits on it
+
+        extra = [socket.create_connection(("127.0.0.1", tcp_port), timeout=10.0) for _ in range(MAX_TCP_CLIENTS)]
+        fates = _fates(extra, 15.0)
+        assert None not in fates, fates                                  # nobody left hanging
+        assert fates.count("closed") == 2 + len(extra) - MAX_TCP_CLIENTS, fates   # 1 + 1 + 6 served, 2 closed
+        assert len(_tcp_links(sitl)) == MAX_TCP_CLIENTS
+        for i, gcs in enumerate(clients):                                # the first clients are still served
             gcs.drain()
             gcs.mav.param_request_read_send(1, 1, b"", i)
             assert gcs.recv("PARAM_VALUE", 3, lambda p, i=i: p.param_index == i) is not None
-        assert len([lk for lk in sitl.endpoint.links if not lk.datagram]) == MAX_TCP_CLIENTS
-        assert sum(_closed_by_peer(s) for s in extra) == 2               # 1 + 1 + 6 accepted, 2 turned away
-        stalled_link = max(sitl.endpoint.links, key=lambda lk: lk.tx_dropped)
-        assert stalled_link.tx_dropped > 0 and stalled_link.stream_skipped > 0   # dropped and thinned, not queued
     finally:
         for c in clients:
             c.close()
         for s in [stalled, *extra]:
             s.close()
+    assert sitl.wait(lambda: not _tcp_links(sitl), 5), _tcp_links(sitl)   # closed clients are let go
 
 
 def test_tlog_holds_both_directions_and_reads_back(sitl, tmp_path):
-    with _udp(sitl) as gcs:
+    with _udp(sitl) as gcs:                           # traffic of its own in both directions
         assert gcs.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == 0
+        gcs.mav.param_request_read_send(1, 1, b"RTL_ALT", -1)
+        assert gcs.recv("PARAM_VALUE", 3, lambda p: p.param_id == "RTL_ALT") is not None
     path = sitl.sim.config.log_dir / TLOG_FILE
     # The simulation thread keeps appending. Flushed from that thread between two steps, the file ends on a
     # whole record; read a copy of it up to there (flushed from this thread, it could end inside a record).
@@ -264,7 +301,7 @@ def test_tlog_holds_both_directions_and_reads_back(sitl, tmp_path):
             flushed.set()
 
     sitl.sim.step_hooks.append(flush_between_records)
-    assert flushed.wait(5.0)
+    assert sitl.wait(flushed.is_set, 5.0)
     sitl.sim.step_hooks.remove(flush_between_records)
     snapshot = tmp_path / TLOG_FILE
     snapshot.write_bytes(path.read_bytes()[:snap[0][0]])

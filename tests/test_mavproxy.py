@@ -1,23 +1,14 @@
 """MAVProxy (from PyPI, unmodified, no special settings), driven through its command line on stdin as a
 user would type: modes by name, arm, takeoff, a parameter set and read back, a mission file loaded with
-``wp load``, land."""
+``wp load``, land. The vehicle listens on an ephemeral port; MAVProxy dials out to it."""
 
 from __future__ import annotations
 
-import queue
-import re
-import shutil
-import subprocess
-import threading
-import time
-
 import pytest
 
+from clients import Console, executable
 from flightstack.commander.modes import CopterMode
-from mavlink_sitl import SitlThread, free_port
-
-MAVPROXY = shutil.which("mavproxy.py")
-pytestmark = pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed (pip install MAVProxy)")
+from mavlink_sitl import SitlThread
 
 MISSION = """QGC WPL 110
 0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488.0\t1
@@ -29,69 +20,31 @@ MISSION = """QGC WPL 110
 """
 
 
-class Mavproxy:
-    """``mavproxy.py`` as a subprocess; :meth:`expect` waits for a regex in its output."""
-
-    def __init__(self, master: str, cwd):
-        self.proc = subprocess.Popen([MAVPROXY, f"--master={master}", "--no-state"], cwd=cwd, text=True,
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.seen: list[str] = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.put(line.rstrip("\n"))
-
-    def send(self, command: str) -> None:
-        self.proc.stdin.write(command + "\n")
-        self.proc.stdin.flush()
-
-    def expect(self, pattern: str, timeout_s: float = 15.0) -> re.Match:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            try:
-                line = self.lines.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            self.seen.append(line)
-            found = re.search(pattern, line)
-            if found:
-                return found
-        raise AssertionError(f"MAVProxy never printed {pattern!r}; last output:\n" + "\n".join(self.seen[-30:]))
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.stdin.close()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
-
 @pytest.fixture
 def session(tmp_path):
-    port = free_port()
-    with SitlThread([f"udpout:127.0.0.1:{port}"], speedup=4.0) as sitl:
-        mp = Mavproxy(f"udpin:127.0.0.1:{port}", tmp_path)
+    with SitlThread(["udpin:127.0.0.1:0"], speedup=4.0) as sitl:
+        port = sitl.endpoint.local_addresses[0][1]
+        mp = Console([executable("mavproxy.py"), f"--master=udpout:127.0.0.1:{port}", "--no-state"], tmp_path)
         try:
-            mp.expect(r"Received (\d+) parameters", 40)
+            received = mp.expect(r"Received (\d+) parameters", 40)
+            assert int(received[1]) == len(sitl.sim.params)
             yield sitl, mp
         finally:
             mp.close()
 
 
 def test_mavproxy_modes_arm_takeoff_params_land(session):
+    """Mode changes show as the vehicle's STATUSTEXT ("AP: Mode X") or MAVProxy's own "Mode X", whichever is
+    printed first (MAVProxy's can come late)."""
     sitl, mp = session
     sitl.wait_armable()
     mp.send("mode GUIDED")
-    mp.expect(r"Mode GUIDED")
+    mp.expect(r"(?:AP: )?Mode GUIDED")
     assert sitl.wait(lambda: sitl.ap.mode == CopterMode.GUIDED, 3)
     mp.send("arm throttle")
     mp.expect(r"ARMED")
     mp.send("takeoff 5")
-    mp.expect(r"NAV_TAKEOFF: ACCEPTED")
+    mp.expect(r"Got COMMAND_ACK: NAV_TAKEOFF: ACCEPTED")
     assert sitl.wait(lambda: sitl.altitude_m > 4.7, 20)
 
     mp.send("param set RTL_ALT 20")
@@ -99,13 +52,13 @@ def test_mavproxy_modes_arm_takeoff_params_land(session):
     mp.send("param show RTL_ALT")
     mp.expect(r"RTL_ALT\s+20\.0")
     mp.send("param set RTL_ALT 9999")                      # out of range: refused, the vehicle says why
-    mp.expect(r"RTL_ALT: 9999 outside range")
+    mp.expect(r"AP: Param RTL_ALT: 9999 outside range .*")
     assert sitl.sim.params["RTL_ALT"] == 20.0
 
     mp.send("mode LOITER")
-    mp.expect(r"Mode LOITER")
+    mp.expect(r"(?:AP: )?Mode LOITER")
     mp.send("mode LAND")
-    mp.expect(r"Mode LAND")
+    mp.expect(r"(?:AP: )?Mode LAND")
     assert sitl.wait(lambda: not sitl.ap.armed, 30)
     mp.expect(r"DISARMED")
 
@@ -119,4 +72,4 @@ def test_mavproxy_wp_load(session, tmp_path):
     mp.expect(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED")
     assert sitl.ap.missions.count() == 6
     mp.send("wp list")
-    mp.expect(r"^20 3 ")                                  # the last item read back: RETURN_TO_LAUNCH
+    mp.expect(r"20 3 .*")                                # the last item read back: RETURN_TO_LAUNCH

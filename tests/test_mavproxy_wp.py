@@ -7,7 +7,6 @@ module keeps one list per vehicle, and a ``--cmd`` runs before the vehicle's hea
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import time
@@ -15,19 +14,21 @@ from pathlib import Path
 
 import pytest
 
+from clients import executable
 from flightstack.frames import ned_to_geodetic
 from flightstack.navigation.mission import Frame, MissionType, load_waypoints
-from tests.test_mission_protocol import Gcs, running_sitl, same_item
+from mission_gcs import Gcs, running_sitl, same_item
 
 WAYPOINTS = Path(__file__).resolve().parents[1] / "missions" / "square.waypoints"
 
 
-@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy not installed")
 def test_mavproxy_wp_load(tmp_path):
     expected = load_waypoints(WAYPOINTS)
-    with running_sitl(speedup=2.0) as (sim, port):
+    mavproxy_py = executable("mavproxy.py")
+    # Protocol only (upload, download; nothing flies): on truth the NED origin, so home, is fixed from step one.
+    with running_sitl(speedup=2.0, state_source="truth") as (sim, port):
         mavproxy = subprocess.Popen(
-            [sys.executable, shutil.which("mavproxy.py"), f"--master=udpout:127.0.0.1:{port}", "--non-interactive",
+            [sys.executable, mavproxy_py, f"--master=udpout:127.0.0.1:{port}", "--non-interactive",
              "--default-modules=wp", "--target-system=1", "--target-component=1", f"--cmd=wp load {WAYPOINTS}"],
             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:

@@ -1,7 +1,8 @@
 """The real MAVSDK client (the ``mavsdk`` package: the native binding, v4) flies the SITL: health, arm,
 takeoff, a 4-waypoint mission through the Mission plugin, return to launch, landed and disarmed.
 
-The SITL runs as its own process, as a user would start it: ``flightstack sitl --mavlink udpout:…``.
+The SITL runs as its own process, as a user would start it: ``flightstack sitl --mavlink udpin:…``, on an
+ephemeral port it prints; MAVSDK dials out to it.
 
 ArduPilot numbering: the vehicle identifies as ArduPilot, so mission item 0 is home. MAVSDK's Mission
 plugin (checked with 4.1.0: it sends the first MissionItem as sequence 0) does not insert a home item
@@ -14,33 +15,23 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
 
-import pytest
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-mavsdk = pytest.importorskip("mavsdk")
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
-from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan  # noqa: E402
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
-
-from flightstack.frames import geodetic_to_ned  # noqa: E402
+from clients import Console
+from flightstack.frames import geodetic_to_ned
 
 REPO = Path(__file__).resolve().parents[1]
 SPEEDUP = 4.0
 SIDE_M = 15.0
 ALT_M = 12.0
 REACH_M = 2.0          # acceptance radius 1 m + estimate-to-telemetry lag while holding 0.5 s
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 async def within(seconds: float, aiter_or_coro, until=None):
@@ -56,7 +47,7 @@ async def fly(port: int) -> dict:
     log: dict = {"reached": []}
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(config) as sdk:
-        await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        await sdk.add_any_connection(f"udpout://127.0.0.1:{port}")
         system = await sdk.first_autopilot(timeout_s=30.0)
         assert system is not None, "no autopilot heartbeat"
         telemetry, action, mission = TelemetryAsync(system), ActionAsync(system), MissionAsync(system)
@@ -106,18 +97,17 @@ async def fly(port: int) -> dict:
 
 
 def test_mavsdk_takeoff_mission_rtl():
-    port = free_udp_port()
-    sitl = subprocess.Popen([sys.executable, "-m", "flightstack.cli", "sitl", "--no-log", "--seed", "2",
-                             "--speedup", str(SPEEDUP), "--mavlink", f"udpout:127.0.0.1:{port}"],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    sitl = Console([sys.executable, "-m", "flightstack.cli", "sitl", "--no-log", "--seed", "2",
+                    "--speedup", str(SPEEDUP), "--mavlink", "udpin:127.0.0.1:0"], REPO)
     t0 = time.monotonic()
     try:
+        port = int(sitl.expect(r"MAVLink: udpin:127\.0\.0\.1:0 \(local 127\.0\.0\.1:(\d+)\)", 30)[1])
         log = asyncio.run(fly(port))
     finally:
-        sitl.terminate()
-        output, _ = sitl.communicate(timeout=20)
+        returncode = sitl.close(eof=False)
+    output = sitl.output
     print(f"\nMAVSDK flight: {time.monotonic() - t0:.1f} s wall; reached {log['reached']}")
-    assert sitl.returncode == 0, output[-2000:]
+    assert returncode == 0, output[-2000:]
     assert [seq for seq, _, _ in log["reached"]] == [1, 2, 3, 4], log
     for seq, horizontal_m, vertical_m in log["reached"]:
         assert horizontal_m < REACH_M and abs(vertical_m) < REACH_M, (seq, horizontal_m, vertical_m)

@@ -16,7 +16,7 @@ from flightstack.navigation.auto import MissionState, leg_speed_mps
 from flightstack.navigation.mission import (CAPACITY, Cmd, Frame, MissionItem, MissionResult, MissionStore,
                                             MissionType, check_item, check_list, command_item, home_item,
                                             load_plan, load_waypoints, waypoint)
-from tests.conftest import make_sim
+from scenario import make_sim
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 HOME = (47.397742, 8.545594, 488.0)

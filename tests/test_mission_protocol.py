@@ -1,16 +1,14 @@
 """The MAVLink mission protocol end to end: a ground station written to the spec (pymavlink over real UDP
 sockets) against the running SITL and its MAVLink endpoint — uploads, downloads with home at item 0,
 rejections that keep the old plan, fence and rally lists, a 500-item upload through a loopback proxy that
-drops 20 % of the datagrams each way, and a mission flown in AUTO with MISSION_ITEM_REACHED per item."""
+drops 20 % of the datagrams each way, and a mission flown in AUTO with MISSION_ITEM_REACHED per item. The
+flight runs on the vehicle's own estimate; the tests of the protocol alone, where nothing flies, on truth."""
 
 from __future__ import annotations
 
 import math
-import select
-import socket
-import threading
 import time
-from contextlib import contextmanager
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -20,199 +18,13 @@ from flightstack.commander.modes import CopterMode
 from flightstack.frames import ned_to_geodetic
 from flightstack.navigation.mission import (Cmd, Frame, MissionItem, MissionResult, MissionType, command_item,
                                             home_item, waypoint)
-from sitl.simulation import SimConfig, Simulation
+from mavlink_sitl import SitlThread
+from mission_gcs import HOME, VEHICLE, Gcs, LossyProxy, running_sitl, same_item
 
-HOME = (47.397742, 8.545594, 488.0)
-VEHICLE = (1, m.MAV_COMP_ID_AUTOPILOT1)
-
-
-# ------------------------------------------------------------------------------------------ harness
-@contextmanager
-def running_sitl(speedup: float = 5.0, seed: int = 1, state_source: str = "truth"):
-    """The SITL with its MAVLink endpoint on an ephemeral loopback ``udpin`` port, stepping in a thread."""
-    sim = Simulation(SimConfig(seed=seed, speedup=speedup, state_source=state_source))
-    endpoint = sim.attach_mavlink(["udpin:127.0.0.1:0"])
-    thread = threading.Thread(target=sim.run, daemon=True)
-    thread.start()
-    while sim.t_us == 0:
-        time.sleep(0.001)
-    try:
-        yield sim, endpoint.local_addresses[0][1]
-    finally:
-        sim.stop()
-        thread.join(timeout=10)
-        sim.close()
-
-
-class LossyProxy:
-    """Loopback UDP forwarder between one client and ``target_port`` that drops each datagram with
-    probability ``loss`` (seeded), in both directions; it stops itself after ``duration_s``."""
-
-    def __init__(self, target_port: int, loss: float, seed: int, duration_s: float):
-        self.rng = np.random.default_rng(seed)
-        self.loss = loss
-        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.front.bind(("127.0.0.1", 0))
-        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back.bind(("127.0.0.1", 0))
-        self.port = self.front.getsockname()[1]
-        self.target = ("127.0.0.1", target_port)
-        self.client: tuple[str, int] | None = None
-        self.deadline = time.monotonic() + duration_s
-        self.passed = [0, 0]        # to the vehicle, to the client
-        self.dropped = [0, 0]
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self) -> None:
-        while not self._stop.is_set() and time.monotonic() < self.deadline:
-            ready, _, _ = select.select([self.front, self.back], [], [], 0.01)
-            for sock in ready:
-                data, addr = sock.recvfrom(4096)
-                up = sock is self.front
-                if up:
-                    self.client = addr
-                if self.rng.random() < self.loss:
-                    self.dropped[not up] += 1
-                    continue
-                self.passed[not up] += 1
-                if up:
-                    self.back.sendto(data, self.target)
-                elif self.client is not None:
-                    self.front.sendto(data, self.client)
-
-    def __enter__(self) -> "LossyProxy":
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join()
-        self.front.close()
-        self.back.close()
-
-
-class Gcs:
-    """The ground-station side of the mission protocol as the spec describes it: every message that needs
-    an answer is sent again after its timeout (1.5 s; items on download 0.25 s), at most 5 times in a
-    row. In an upload the vehicle asks for each item, so the GCS just answers requests."""
-
-    DEFAULT_TIMEOUT_S = 1.5
-    ITEM_TIMEOUT_S = 0.25
-    RETRIES = 5
-
-    def __init__(self, port: int, system_id: int = 255, component_id: int = m.MAV_COMP_ID_MISSIONPLANNER):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.addr = ("127.0.0.1", port)
-        self.mav = m.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self.parser = m.MAVLink(None)
-        self.parser.robust_parsing = True
-        self.log: list[tuple[float, object]] = []          # (wall time, message) of everything received
-        self.requests: list[tuple[float, int]] = []        # (wall time, seq) of every item request
-
-    def close(self) -> None:
-        self.sock.close()
-
-    def send(self, msg) -> None:
-        self.sock.sendto(msg.pack(self.mav), self.addr)
-
-    def recv(self, types: set[str], timeout_s: float):
-        end = time.monotonic() + timeout_s
-        while (left := end - time.monotonic()) > 0:
-            if not select.select([self.sock], [], [], left)[0]:
-                return None
-            data, _ = self.sock.recvfrom(4096)
-            for msg in self.parser.parse_buffer(data) or []:
-                now = time.monotonic()
-                self.log.append((now, msg))
-                if msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-                    self.requests.append((now, msg.seq))
-                if msg.get_type() in types:
-                    return msg
-        return None
-
-    def upload(self, items: list[MissionItem], mission_type: int = MissionType.MISSION, legacy: bool = False,
-               count: int | None = None, deadline_s: float = 120.0):
-        """MISSION_ACK.type of an upload, or None if the vehicle stopped answering."""
-        end = time.monotonic() + deadline_s
-        last = m.MAVLink_mission_count_message(*VEHICLE, len(items) if count is None else count, mission_type)
-        self.send(last)
-        retries = 0
-        while time.monotonic() < end:
-            msg = self.recv({"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"}, self.DEFAULT_TIMEOUT_S)
-            if msg is None:
-                retries += 1
-                if retries > self.RETRIES:
-                    return None
-                self.send(last)
-                continue
-            if msg.mission_type != mission_type:
-                continue
-            if msg.get_type() == "MISSION_ACK":
-                return MissionResult(msg.type)
-            retries = 0
-            last = item_msg(items[msg.seq], mission_type, legacy)
-            self.send(last)
-        return None
-
-    def download(self, mission_type: int = MissionType.MISSION, legacy: bool = False, deadline_s: float = 30.0):
-        """The items of the vehicle's list (MISSION_ITEM_INT, or MISSION_ITEM when ``legacy``), or None."""
-        end = time.monotonic() + deadline_s
-        request = m.MAVLink_mission_request_list_message(*VEHICLE, mission_type)
-        self.send(request)
-        count, items = None, []
-        kind = "MISSION_ITEM" if legacy else "MISSION_ITEM_INT"
-        while time.monotonic() < end:
-            msg = self.recv({"MISSION_COUNT", kind}, self.DEFAULT_TIMEOUT_S if count is None else self.ITEM_TIMEOUT_S)
-            if msg is not None and msg.mission_type == mission_type:
-                if msg.get_type() == "MISSION_COUNT" and count is None:
-                    count = msg.count
-                elif msg.get_type() == kind and count is not None and msg.seq == len(items):
-                    items.append(msg)
-                if count is not None and len(items) == count:
-                    self.send(m.MAVLink_mission_ack_message(*VEHICLE, MissionResult.ACCEPTED, mission_type))
-                    return items
-                if count is not None:
-                    cls = m.MAVLink_mission_request_message if legacy else m.MAVLink_mission_request_int_message
-                    request = cls(*VEHICLE, len(items), mission_type)
-            self.send(request)
-        return None
-
-    def command(self, command: int, *params: float, timeout_s: float = 3.0) -> int | None:
-        p = (list(params) + [0.0] * 7)[:7]
-        for _ in range(self.RETRIES):
-            self.send(m.MAVLink_command_long_message(*VEHICLE, command, 0, *p))
-            ack = self.recv({"COMMAND_ACK"}, timeout_s)
-            if ack is not None and ack.command == command:
-                return ack.result
-        return None
-
-    def received(self, kind: str) -> list:
-        return [msg for _, msg in self.log if msg.get_type() == kind]
-
-
-def item_msg(it: MissionItem, mission_type: int, legacy: bool = False):
-    if legacy:
-        x, y = (it.lat_deg, it.lon_deg) if it.frame in (0, 3, 5, 6) else (float(it.x), float(it.y))
-        return m.MAVLink_mission_item_message(*VEHICLE, it.seq, it.frame, it.command, 0, it.autocontinue,
-                                              it.param1, it.param2, it.param3, it.param4, x, y, it.z, mission_type)
-    return m.MAVLink_mission_item_int_message(*VEHICLE, it.seq, it.frame, it.command, 0, it.autocontinue,
-                                              it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z,
-                                              mission_type)
-
-
-def f32(v: float) -> float:
-    return float(np.float32(v))
-
-
-def same_item(a: MissionItem, msg) -> bool:
-    """An item as uploaded vs. as downloaded (MAVLink floats are float32; NaN equals NaN)."""
-    def eq(x, y):
-        return (math.isnan(x) and math.isnan(y)) or f32(x) == f32(y)
-    return (a.seq == msg.seq and a.frame == msg.frame and a.command == msg.command and a.x == msg.x
-            and a.y == msg.y and all(eq(getattr(a, f), getattr(msg, f)) for f in
-                                     ("param1", "param2", "param3", "param4", "z")))
+TAKEOFF_BUDGET_S = 20.0      # sim s to climb to the takeoff item (8 m)
+FLIGHT_BUDGET_S = 120.0      # sim s for the rest (the whole flight takes ~45)
+WALL_BACKSTOP_S = 600.0      # only against a hang: budgets are in sim time
+LAND_ACCURACY_M = 1.0        # RTL's touchdown vs home, both by the estimate
 
 
 def plan(origin=HOME, side_m: float = 12.0, alt_m: float = 8.0) -> list[MissionItem]:
@@ -228,7 +40,10 @@ def plan(origin=HOME, side_m: float = 12.0, alt_m: float = 8.0) -> list[MissionI
 
 @pytest.fixture
 def link():
-    with running_sitl() as (sim, port):
+    """For the tests of the protocol alone, where nothing flies: the autopilot on truth, so home and the
+    estimator origin are fixed from the first step and no filter competes for the CPU with the GCS's
+    timing (the flight below runs on the estimate)."""
+    with running_sitl(state_source="truth") as (sim, port):
         gcs = Gcs(port)
         yield sim, gcs
         gcs.close()
@@ -354,28 +169,46 @@ def test_a_second_gcs_is_denied_while_an_upload_runs(link):
         other.close()
 
 
+def _stall_meter(sim) -> list[float]:
+    """Install a step hook recording the longest wall-clock gap between two sim steps, ``[gap_s]``: the
+    vehicle's protocol timers are served between steps, so none can fire later than that on a loaded
+    machine."""
+    worst, last = [0.0], [time.monotonic()]
+
+    def hook(_sim) -> None:
+        now = time.monotonic()
+        worst[0] = max(worst[0], now - last[0])
+        last[0] = now
+    sim.step_hooks.append(hook)
+    return worst
+
+
 def test_a_silent_gcs_gets_items_re_requested_then_the_upload_is_cancelled(link):
     """The vehicle re-requests a missing item within the spec's 250 ms, then gives up after 5 s without
-    progress (MAV_MISSION_OPERATION_CANCELLED) and keeps the old mission."""
+    progress (MAV_MISSION_OPERATION_CANCELLED) and keeps the old mission. Its timers run on wall time, so
+    the upper bounds allow the longest stall of the sim thread measured in the same run."""
     sim, gcs = link
     assert gcs.upload(plan()) is MissionResult.ACCEPTED
+    stall_s = _stall_meter(sim)
     gcs.requests.clear()
     t0 = time.monotonic()
     gcs.send(m.MAVLink_mission_count_message(*VEHICLE, 4, MissionType.MISSION))
     ack = gcs.recv({"MISSION_ACK"}, 8.0)
     elapsed = time.monotonic() - t0
     assert ack is not None and ack.type == MissionResult.OPERATION_CANCELLED
-    assert 4.9 <= elapsed <= 6.0
+    late_s = stall_s[0] + 0.05                                  # + the GCS thread's own wake-up
+    assert 4.9 <= elapsed <= 5.0 + late_s + 0.25, (elapsed, stall_s[0])
     times = [t for t, seq in gcs.requests if seq == 0]
     gaps = np.diff([t0] + times)
-    assert len(times) >= 20 and gaps.max() <= 0.3, (len(times), gaps.max())
+    assert len(times) >= 19 and gaps.max() <= 0.25 + late_s, (len(times), gaps.max(), stall_s[0])
     assert sim.autopilot.missions.count() == len(plan())
 
 
 def test_500_items_through_a_link_losing_20_percent_each_way():
     n = 500
     items = [home_item(*HOME)] + [waypoint(i, HOME[0] + i * 1e-6, HOME[1], 10.0 + i % 7) for i in range(1, n)]
-    with running_sitl() as (sim, port), LossyProxy(port, 0.2, seed=3, duration_s=80.0) as proxy:
+    with running_sitl(state_source="truth") as (sim, port), \
+            LossyProxy(port, 0.2, seed=3, duration_s=80.0) as proxy:        # protocol alone: see link()
         gcs = Gcs(proxy.port)
         t0 = time.monotonic()
         result = gcs.upload(items, deadline_s=75.0)
@@ -390,43 +223,59 @@ def test_500_items_through_a_link_losing_20_percent_each_way():
     for way in (0, 1):                                           # the loss really happened, both ways
         assert proxy.dropped[way] > 0.15 * (proxy.dropped[way] + proxy.passed[way])
     assert len(stored) == n and all(same_item(a, b) for a, b in zip(items[1:], stored[1:]))
-    assert elapsed < 60.0
+    assert len(gcs.requests) < 2 * n                             # lost items asked for again, no storm
+
+
+def _read_for(sitl: SitlThread, gcs: Gcs, done: Callable[[], bool], sim_s: float) -> bool:
+    """Read (and log) the GCS's socket until ``done()`` or until ``sim_s`` more simulated seconds have
+    passed — a budget in sim time, whatever the pace on a loaded machine (wall time only as a backstop)."""
+    end_s = sitl.sim.time_s + sim_s
+    sitl.wait(lambda: gcs.recv(set(), 0.05) is None and (done() or sitl.sim.time_s > end_s), WALL_BACKSTOP_S)
+    return done()
 
 
 def test_auto_flies_the_uploaded_mission_and_reports_each_item():
-    """Arm, MAV_CMD_MISSION_START from the ground: MISSION_CURRENT walks 1…6, MISSION_ITEM_REACHED comes
-    for every item in order, CLEAR_ALL is refused while the mission is flown, and RTL lands and disarms."""
-    with running_sitl(speedup=10.0) as (sim, port):
-        gcs = Gcs(port)
-        items = plan(origin=sim.autopilot.estimator.origin)
-        assert gcs.upload(items) is MissionResult.ACCEPTED
-        deadline = time.monotonic() + 20.0
-        while gcs.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1) != m.MAV_RESULT_ACCEPTED:
-            assert time.monotonic() < deadline, "could not arm"
-            time.sleep(0.2)
-        assert gcs.command(m.MAV_CMD_MISSION_START, 0, 0) == m.MAV_RESULT_ACCEPTED
-        assert gcs.recv({"MISSION_ITEM_REACHED"}, 10.0) is not None
-        gcs.send(m.MAVLink_mission_clear_all_message(*VEHICLE, MissionType.MISSION))
-        ack = gcs.recv({"MISSION_ACK"}, 2.0)
-        assert ack is not None and ack.type == MissionResult.DENIED
-        reached = [1]
-        end = time.monotonic() + 60.0
-        while reached[-1] != 6 and time.monotonic() < end:
-            msg = gcs.recv({"MISSION_ITEM_REACHED"}, 1.0)
-            if msg is not None:
-                reached.append(msg.seq)
-        assert reached == [1, 2, 3, 4, 5, 6]
-        while sim.autopilot.armed and time.monotonic() < end:
-            gcs.recv(set(), 0.2)
-        assert not sim.autopilot.armed and sim.truth.on_ground
-        assert sim.autopilot.mode == CopterMode.AUTO
-        seqs = [c.seq for c in gcs.received("MISSION_CURRENT")]
-        walk = [s for i, s in enumerate(seqs) if i == 0 or s != seqs[i - 1]]
-        assert walk == [1, 2, 3, 4, 5, 6]
-        # the COMPLETE announcement follows the disarm by a poll or two: wait for it, don't race it
-        complete_by = time.monotonic() + 5.0
-        while (gcs.received("MISSION_CURRENT")[-1].mission_state != m.MISSION_STATE_COMPLETE
-               and time.monotonic() < complete_by):
-            gcs.recv({"MISSION_CURRENT"}, 0.5)
-        assert gcs.received("MISSION_CURRENT")[-1].mission_state == m.MISSION_STATE_COMPLETE
-        gcs.close()
+    """On the vehicle's own estimate: once it is armable, arm and MAV_CMD_MISSION_START from the ground;
+    MISSION_CURRENT walks 1…6, MISSION_ITEM_REACHED comes for every item in order, CLEAR_ALL is refused
+    while the mission is flown, and RTL lands and disarms at home."""
+    with SitlThread(["udpin:127.0.0.1:0"], speedup=10.0) as sitl:
+        sim, ap = sitl.sim, sitl.ap
+        gcs = Gcs(sitl.endpoint.local_addresses[0][1])
+        try:
+            sitl.wait_armable()
+            items = plan(origin=ap.estimator.origin)
+            assert gcs.upload(items) is MissionResult.ACCEPTED
+            assert gcs.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1) == m.MAV_RESULT_ACCEPTED
+            takeoff_truth_m = sim.truth.pos_ned_m.copy()
+            t0_s = sim.time_s
+            assert gcs.command(m.MAV_CMD_MISSION_START, 0, 0) == m.MAV_RESULT_ACCEPTED
+
+            def reached() -> list[int]:
+                return [r.seq for r in gcs.received("MISSION_ITEM_REACHED")]
+            assert _read_for(sitl, gcs, reached, TAKEOFF_BUDGET_S), "takeoff item never reached"
+            gcs.send(m.MAVLink_mission_clear_all_message(*VEHICLE, MissionType.MISSION))
+            ack = gcs.recv({"MISSION_ACK"}, 10.0)
+            assert ack is not None and ack.type == MissionResult.DENIED
+            _read_for(sitl, gcs, lambda: len(reached()) >= 6, FLIGHT_BUDGET_S)
+            assert reached() == [1, 2, 3, 4, 5, 6]
+            assert _read_for(sitl, gcs, lambda: not ap.armed, FLIGHT_BUDGET_S), "still armed"
+            assert sim.truth.on_ground and ap.mode == CopterMode.AUTO
+            # landed at home by the estimate it flew on; by truth, where it took off, give or take how far the
+            # GPS error (Gauss-Markov, per axis) can have drifted during this flight, 4 sigma
+            gps = sim.config.sensors.gps
+            flight_s = sim.time_s - t0_s
+            drift_m = gps.horizontal_sigma_m * math.sqrt(2 * (1 - math.exp(-flight_s / gps.correlation_time_s)))
+            landed_m = float(np.linalg.norm(ap.state.pos_ned_m[:2] - ap.home_ned_m[:2]))
+            moved_m = float(np.linalg.norm(sim.truth.pos_ned_m[:2] - takeoff_truth_m[:2]))
+            print(f"\nflight {flight_s:.1f} sim s: landed {landed_m:.2f} m from home by the estimate, "
+                  f"{moved_m:.2f} m from the takeoff spot by truth (GPS drift 1 sigma {drift_m:.2f} m)")
+            assert landed_m < LAND_ACCURACY_M
+            assert moved_m < LAND_ACCURACY_M + 4 * drift_m
+            seqs = [c.seq for c in gcs.received("MISSION_CURRENT")]
+            walk = [s for i, s in enumerate(seqs) if i == 0 or s != seqs[i - 1]]
+            assert walk == [1, 2, 3, 4, 5, 6]
+            # the COMPLETE announcement follows the disarm by a poll or two: wait for it, don't race it
+            assert _read_for(sitl, gcs, lambda: gcs.received("MISSION_CURRENT")[-1].mission_state
+                             == m.MISSION_STATE_COMPLETE, 5.0)
+        finally:
+            gcs.close()

@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
+from mavlink_sitl import free_port
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_fly_mission_script_flies_the_square_and_lands(tmp_path):
-    port = free_udp_port()
+    port = free_port()              # the script's udpin port, named to both processes in advance
     sitl = subprocess.Popen([sys.executable, "-m", "flightstack.cli", "sitl", "--speedup", "5", "--seed", "3",
                              "--mavlink", f"udpout:127.0.0.1:{port}", "--log-dir", str(tmp_path)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

@@ -8,7 +8,7 @@ import numpy as np
 
 from flightstack.frames import quat_to_euler
 from flightstack.pilot_input import PilotInput
-from tests.conftest import fly_to_hover, make_sim, record
+from scenario import fly_to_hover, make_sim, record
 
 
 def sticks(sim, **kw) -> None:

@@ -33,8 +33,12 @@ def _record(plane: PlaneJsbsim, seconds: float, wind=None, pilot=None) -> dict[s
 
 @pytest.fixture(scope="module")
 def pattern() -> dict[str, np.ndarray]:
-    """The whole 120 s scripted pattern from a standing start (≈ 2.5 s of wall time)."""
-    return _record(PlaneJsbsim(), 120.0)
+    """The whole 120 s scripted pattern from a standing start (≈ 2.5 s of wall time), read-only: the tests
+    share it, so none may change it for the next."""
+    run = _record(PlaneJsbsim(), 120.0)
+    for values in run.values():
+        values.setflags(write=False)
+    return run
 
 
 def _at(run: dict, t_s: float) -> int:

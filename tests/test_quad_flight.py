@@ -9,7 +9,7 @@ import numpy as np
 from flightstack.commander.modes import CopterMode
 from flightstack.frames import quat_from_euler, quat_to_euler
 from sitl.simulation import WindConfig
-from tests.conftest import HOVER_HEIGHT_M, fly_to_hover, make_sim, record
+from scenario import HOVER_HEIGHT_M, first_index, fly_to_hover, make_sim, record
 
 
 def rms(x: np.ndarray) -> float:
@@ -45,7 +45,8 @@ def test_5m_horizontal_step_overshoot_and_settling():
         progress = est[:, 0] - start[0]
         overshoot = (progress.max() - 5.0) / 5.0
         err = np.linalg.norm(est - goal, axis=1)
-        outside = np.nonzero(err > 0.25)[0]
+        outside = np.flatnonzero(err > 0.25)
+        assert not len(outside) or outside[-1] < len(t) - 1, f"still {err[-1]:.2f} m off after 8 s"
         settle_s = t[outside[-1] + 1] - t[0] if len(outside) else 0.0
         assert overshoot <= 0.10, overshoot
         assert settle_s <= 4.0, settle_s
@@ -65,7 +66,7 @@ def test_10deg_roll_step_response():
             t_s.append((i + 1) * sim.dt_us * 1e-6)
             roll_deg.append(math.degrees(quat_to_euler(sim.truth.quat)[0]))
         roll_deg = np.array(roll_deg)
-        t90 = t_s[int(np.argmax(roll_deg >= 9.0))]
+        t90 = t_s[first_index(roll_deg >= 9.0, "roll >= 9 deg")]
         overshoot = (roll_deg.max() - 10.0) / 10.0
         assert t90 <= 0.25, t90
         assert overshoot <= 0.15, overshoot

@@ -15,8 +15,10 @@ from sitl.wind import Wind
 NO_WIND = np.zeros(3)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def quad() -> QuadMujoco:
+    """A fresh vehicle for every test (a few ms): no test sees the wind, supply voltage or rotor speeds
+    another left behind."""
     return QuadMujoco()
 
 

@@ -1,4 +1,5 @@
-"""Wind (steady + Gauss-Markov gusts) and the LiPo battery."""
+"""Wind (steady + Gauss-Markov gusts) and the LiPo battery, and the battery's drain in a hover against
+momentum theory worked out from first principles."""
 
 from __future__ import annotations
 
@@ -7,8 +8,19 @@ import math
 import numpy as np
 import pytest
 
-from sitl.battery import Battery
+from flightstack.actuator_command import ActuatorCommand
+from flightstack.frames import quat_identity
+from sitl.battery import MAH_PER_AS, Battery
+from sitl.quad_mujoco import QuadMujoco
 from sitl.wind import VERTICAL_GUST_RATIO, Wind
+
+# The Hummingbird's power figures as models/hummingbird/README.md states them, typed in here so that the
+# hover check below does not lean on sitl.quad_mujoco's own constants or formula.
+ROTOR_RADIUS_M = 8 * 0.0254 / 2                  # 8-inch propellers
+FIGURE_OF_MERIT = 0.6                            # assumption
+MOTOR_ESC_EFFICIENCY = 0.8                       # assumption
+AVIONICS_W = 3.0                                 # assumption
+AIR_DENSITY_KGPM3 = 1.225                        # ISA sea level
 
 
 def samples(wind: Wind, n: int) -> np.ndarray:
@@ -96,3 +108,42 @@ def test_empty_battery_floors_and_bad_input_is_safe():
     for p in (-50.0, float("nan")):
         b.step(p, 0.0025)
         assert b.current_a == 0.0 and math.isfinite(b.voltage_v)
+
+
+def test_hover_drain_matches_momentum_theory():
+    """Hold the MuJoCo Hummingbird in a hover (open loop at its hover command; it must neither climb nor
+    sink, so the rotors carry exactly the weight) and drain the pack through the SITL's chain (vehicle
+    power → battery → supply voltage). Momentum theory for an actuator disc: a rotor of thrust T and disc
+    area A accelerates the air through it to the induced velocity v = sqrt(T / (2 ρ A)) and takes the
+    power T v = T^1.5 / sqrt(2 ρ A); the pack delivers that over figure of merit and motor efficiency,
+    plus the avionics. The weight comes from the MJCF's masses as MuJoCo loaded them."""
+    quad = QuadMujoco()
+    quad.reset(np.random.default_rng(0))
+    model = quad.model
+    weight_n = float(np.sum(model.body_mass)) * float(-model.opt.gravity[2])
+    disc_m2 = math.pi * ROTOR_RADIUS_M ** 2
+    ideal_w = 4 * (weight_n / 4) ** 1.5 / math.sqrt(2 * AIR_DENSITY_KGPM3 * disc_m2)
+    expected_w = ideal_w / (FIGURE_OF_MERIT * MOTOR_ESC_EFFICIENCY) + AVIONICS_W
+
+    p = quad.params
+    hover_radps = p.hover_command * p.max_rotor_speed_radps
+    quad.set_state(np.array([0.0, 0.0, -10.0]), np.zeros(3), quat_identity(), np.zeros(3), np.full(4, hover_radps))
+    battery = Battery(capacity_mah=p.battery_capacity_mah, cells=p.battery_cells,
+                      internal_resistance_ohm=p.battery_internal_resistance_ohm)
+    command = ActuatorCommand(t_us=0, armed=True, motor=np.full(4, p.hover_command))
+    dt_s, seconds = quad.physics_dt_us * 1e-6, 20.0
+    energy_j = 0.0
+    for _ in range(round(seconds / dt_s)):
+        quad.step(command, np.zeros(3))
+        battery.step(quad.electrical_power_w(), dt_s)
+        quad.set_supply_voltage(battery.voltage_v)
+        energy_j += battery.voltage_v * battery.current_a * dt_s
+    truth = quad.truth()
+    assert abs(truth.vel_ned_mps[2]) < 0.05 and abs(truth.pos_ned_m[2] + 10.0) < 0.3, truth.pos_ned_m
+    drawn_w = energy_j / seconds
+    mean_current_a = battery.consumed_mah / MAH_PER_AS / seconds
+    print(f"\nhover: weight {weight_n:.3f} N, momentum theory {expected_w:.2f} W, drawn {drawn_w:.2f} W "
+          f"({mean_current_a:.2f} A at {battery.voltage_v:.2f} V)")
+    assert drawn_w == pytest.approx(expected_w, rel=0.005)
+    assert mean_current_a * battery.voltage_v == pytest.approx(expected_w, rel=0.01)   # the coulomb count
+    assert 70.0 < expected_w < 74.0                                  # the vehicle README's "≈ 72 W"

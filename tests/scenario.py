@@ -1,0 +1,50 @@
+"""SITL scenario helpers shared by the flight tests: real MuJoCo physics, real sensors, the autopilot on its own estimate."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sitl.simulation import SimConfig, Simulation, WindConfig
+
+HOVER_HEIGHT_M = 10.0
+
+
+def fly_to_hover(sim: Simulation, height_m: float = HOVER_HEIGHT_M, settle_s: float = 5.0) -> None:
+    """Wait for the estimator, take off in GUIDED to ``height_m`` above home and let the hover settle."""
+    ap = sim.autopilot
+    assert sim.wait_until(lambda: ap.estimator.converged and not ap.prearm_failures(), timeout_s=15.0), \
+        f"not armable after 15 s: {ap.prearm_failures()}"
+    assert sim.set_mode("GUIDED").ok
+    assert sim.arm().ok
+    assert sim.takeoff(height_m).ok
+    target_down_m = ap.home_ned_m[2] - height_m
+    assert sim.wait_until(lambda: abs(ap.state.pos_ned_m[2] - target_down_m) < 0.2, timeout_s=height_m / 1.5 + 10)
+    sim.run_for(settle_s)
+
+
+def first_index(mask: np.ndarray, what: str) -> int:
+    """Index of the first True in ``mask``; fails the test when there is none (``np.argmax`` would say 0)."""
+    hits = np.flatnonzero(mask)
+    assert hits.size, f"never: {what}"
+    return int(hits[0])
+
+
+def make_sim(seed: int = 1, wind: WindConfig | None = None, **kw) -> Simulation:
+    return Simulation(SimConfig(seed=seed, speedup=0, wind=wind or WindConfig(), **kw))
+
+
+def record(sim: Simulation, seconds: float, every_steps: int = 1):
+    """Step for ``seconds``; return arrays (t_s, estimate position, truth position, truth quaternion), the
+    estimate and the truth taken at the same instant (the step's sample time)."""
+    n = round(seconds * 1e6 / sim.dt_us)
+    t, est, truth, quat = [], [], [], []
+    for i in range(n):
+        sampled = sim.truth                       # the truth the sensors saw for this step's estimate
+        t_s = sim.time_s
+        sim.step()
+        if i % every_steps == 0:
+            t.append(t_s)
+            est.append(sim.autopilot.state.pos_ned_m.copy())
+            truth.append(sampled.pos_ned_m.copy())
+            quat.append(sampled.quat.copy())
+    return np.array(t), np.array(est), np.array(truth), np.array(quat)
