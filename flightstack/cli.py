@@ -11,6 +11,7 @@ import sys
 import flightstack
 
 VEHICLES = ("quad",)
+EXPORT_TARGETS = ("torchscript", "onnx", "c")     # flightstack.policy.export.TARGETS, without importing torch
 
 
 def _home(text: str) -> tuple[float, float, float]:
@@ -88,6 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "'signing setup' key); state-changing messages must then be signed")
     s.add_argument("--demo", action="store_true",
                    help="fly a scripted takeoff to 10 m, hover and land, printing the state once a second")
+    e = sub.add_parser("export", help="export a policy file for hardware: TorchScript, ONNX or C99 source")
+    e.add_argument("policy", metavar="POLICY", help="policy file (.pt, flightstack-policy/1)")
+    e.add_argument("--to", required=True, choices=EXPORT_TARGETS, help="target format")
+    e.add_argument("out", metavar="OUT", help="output file; for c the stem of OUT.h and OUT.c")
     return parser
 
 
@@ -95,12 +100,35 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "sitl":
         return _run_sitl(args)
+    if args.command == "export":
+        return _run_export(args)
     return 2
 
 
 def _run_sitl(args: argparse.Namespace) -> int:
     from sitl.frontend import run_sitl        # the only import of the simulator from the autopilot package
     return run_sitl(args)
+
+
+def _run_export(args: argparse.Namespace) -> int:
+    from flightstack.policy.export import export_policy
+    from flightstack.policy.export_check import ExportMismatch
+    from flightstack.policy.policy_file import PolicyFileError
+    try:
+        done = export_policy(args.policy, args.to, args.out)
+    except PolicyFileError as exc:
+        print(f"flightstack export: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f"flightstack export: --to {args.to} needs {exc.name or exc}: pip install 'flightstack[export]'",
+              file=sys.stderr)
+        return 1
+    except (ExportMismatch, OSError, ValueError) as exc:
+        print(f"flightstack export: {exc}", file=sys.stderr)
+        return 1
+    check = "" if done.max_error is None else f" (agrees with torch to {done.max_error:.2g})"
+    print(f"wrote {', '.join(map(str, done.paths))}{check}")
+    return 0
 
 
 if __name__ == "__main__":
