@@ -9,6 +9,7 @@ from __future__ import annotations
 from flightstack.estimation.ins_params import INS_PARAMS
 from flightstack.mavlink.mavlink_params import MAVLINK_PARAMS
 from flightstack.params import ParamDef as P
+from flightstack.policy.nn_params import NN_PARAMS
 
 CONTROL_PARAMS = [
     # body-rate loop: PID on rad/s error, output angular acceleration rad/s^2 (× inertia → torque)
@@ -93,7 +94,7 @@ COMMANDER_PARAMS = [
 
 def all_params() -> list[P]:
     """The whole table: control, navigation, commander, then each subsystem's own declarations."""
-    return CONTROL_PARAMS + NAVIGATION_PARAMS + COMMANDER_PARAMS + INS_PARAMS + MAVLINK_PARAMS
+    return CONTROL_PARAMS + NAVIGATION_PARAMS + COMMANDER_PARAMS + INS_PARAMS + MAVLINK_PARAMS + NN_PARAMS
 
 
 PARAMS = all_params()

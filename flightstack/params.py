@@ -48,6 +48,7 @@ class ParamStore:
         self._names = list(self._defs)
         self._values = {n: float(d.default) for n, d in self._defs.items()}
         self._listeners: list[Callable[[str, float], None]] = []
+        self._guards: dict[str, Callable[[float], str | None]] = {}
         self.path = Path(path) if path is not None else None
         if self.path is not None and self.path.exists():
             self.load(self.path)
@@ -91,6 +92,10 @@ class ParamStore:
     def set(self, name: str, value: float, persist: bool = True) -> float:
         value = self.check(name, value)
         if self._values[name] != value:
+            guard = self._guards.get(name)
+            why = guard(value) if guard is not None else None
+            if why:
+                raise ParamError(f"{name}: {why}")
             self._values[name] = value
             for listener in self._listeners:
                 listener(name, value)
@@ -100,6 +105,12 @@ class ParamStore:
 
     def on_change(self, listener: Callable[[str, float], None]) -> None:
         self._listeners.append(listener)
+
+    def guard(self, name: str, check: Callable[[float], str | None]) -> None:
+        """``check(new_value)`` runs before a change of ``name`` is applied; a returned reason refuses it
+        (:meth:`set` raises :class:`ParamError` with the reason, the value stays)."""
+        self.definition(name)
+        self._guards[name] = check
 
     def as_dict(self) -> dict[str, float]:
         return dict(self._values)

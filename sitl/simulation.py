@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,6 +42,9 @@ from sitl.sensor_suite import SensorConfig, SensorSuite
 from sitl.truth_estimator import TruthEstimator
 from sitl.vehicle import TruthState, Vehicle
 from sitl.wind import Wind
+
+if TYPE_CHECKING:
+    from flightstack.policy.policy import Policy
 
 PACE_CHECK_US = 10_000                         # how often (sim time) the pacer compares clocks
 
@@ -64,6 +68,10 @@ class SimConfig:
     state_source: str = "ekf"                  # "ekf" (the autopilot's own estimate) or "truth"
     params_path: str | Path | None = None
     sensors: SensorConfig = field(default_factory=SensorConfig)
+    policy_path: str | Path | None = None      # a policy file, loaded at start to run in shadow
+    policy: Policy | None = None               # or, from Python, an already loaded Policy (a subclass)
+    policy_span: str | None = None             # the span the policy must have, e.g. "attitude..rate"
+    controller: str = "pid"                    # "neural": NN_ENABLE starts at 1 (needs a policy)
 
 
 VEHICLES: dict[str, Callable[[], Vehicle]] = {"quad": QuadMujoco}
@@ -97,6 +105,7 @@ class Simulation:
         self.params = default_store(config.params_path)
         self.autopilot = Autopilot(self.params, _make_estimator(config, self.params, lambda: self.truth),
                                    vehicle_type=config.vehicle)
+        self._load_policy(config)
         self.t_us = 0
         self.wind_ned_mps = np.zeros(3)
         self.truth: TruthState = self.vehicle.truth()
@@ -108,12 +117,33 @@ class Simulation:
         self._sim_start_us = 0
         self.log: FlightLogWriter | None = None
         self.mavlink = None                    # MavlinkEndpoint, once attach_mavlink() is called
-        self.log_columns = LOG_COLUMNS
-        self._row = np.zeros(len(LOG_COLUMNS))
+        nn = self.autopilot.nn
+        self._nn_sizes = (nn.policy.obs_size, nn.policy.action_size) if nn is not None else None
+        self.log_columns = LOG_COLUMNS + (nn_log_columns(*self._nn_sizes) if nn is not None else [])
+        self._row = np.zeros(len(self.log_columns))
         if config.log_dir is not None:
-            self.log = FlightLogWriter(config.log_dir, LOG_COLUMNS, self._run_metadata(),
+            self.log = FlightLogWriter(config.log_dir, self.log_columns, self._run_metadata(),
                                        flush_rows=round(1e6 / self.dt_us))
             self.autopilot.events.subscribe(self._log_event)
+
+    def _load_policy(self, config: SimConfig) -> None:
+        """Load the configured policy into the autopilot; a bad file raises PolicyFileError (a ValueError)."""
+        if config.controller not in ("pid", "neural"):
+            raise ValueError(f"unknown controller {config.controller!r} (pid or neural)")
+        if config.policy_path is not None and config.policy is not None:
+            raise ValueError("give policy_path or policy, not both")
+        policy = config.policy
+        if config.policy_path is not None:
+            from flightstack.policy.policy_file import load_policy
+            policy = load_policy(config.policy_path, vehicle=config.vehicle, span=config.policy_span)
+        if policy is not None:
+            result = self.autopilot.load_policy(policy, span=config.policy_span)
+            if not result.ok:
+                raise ValueError(result.reason)
+        if config.controller == "neural":
+            if policy is None:
+                raise ValueError("controller 'neural' needs a policy")
+            self.params.set("NN_ENABLE", 1, persist=False)
 
     # ---------------------------------------------------------------- stepping
     def step(self) -> None:
@@ -199,10 +229,14 @@ class Simulation:
     # ---------------------------------------------------------------- logging
     def _run_metadata(self) -> dict:
         c = self.config
-        return {"flightstack_version": flightstack.__version__, "vehicle": c.vehicle, "seed": c.seed,
-                "home": list(c.home), "wind": asdict(c.wind), "state_source": c.state_source,
-                "physics_dt_us": self.dt_us, "sensors": json.loads(json.dumps(asdict(c.sensors), default=str)),
-                "params": self.params.as_dict()}
+        run = {"flightstack_version": flightstack.__version__, "vehicle": c.vehicle, "seed": c.seed,
+               "home": list(c.home), "wind": asdict(c.wind), "state_source": c.state_source,
+               "physics_dt_us": self.dt_us, "sensors": json.loads(json.dumps(asdict(c.sensors), default=str)),
+               "params": self.params.as_dict()}
+        nn = self.autopilot.nn
+        if nn is not None:
+            run["policy"] = {"path": str(nn.policy.path) if nn.policy.path else None, "card": nn.policy.card}
+        return run
 
     def _log_event(self, event: Event) -> None:
         self.log.event(event.t_us, int(event.severity), event.text)
@@ -227,7 +261,19 @@ class Simulation:
         r[43:46] = t.rate_frd_radps
         r[46:49] = self.wind_ned_mps
         r[49:49 + len(TRACE_COLUMNS)] = self.autopilot.trace
+        if self._nn_sizes is not None:
+            self._log_policy(r, len(LOG_COLUMNS))
         self.log.append(r)
+
+    def _log_policy(self, r: np.ndarray, start: int) -> None:
+        nn, (n_obs, n_act) = self.autopilot.nn, self._nn_sizes
+        if nn is None or (nn.policy.obs_size, nn.policy.action_size) != (n_obs, n_act):
+            r[start:] = math.nan          # a policy loaded later with other sizes does not fit the columns
+            return
+        r[start:start + n_obs] = nn.obs
+        r[start + n_obs:start + n_obs + n_act] = nn.action
+        r[start + n_obs + n_act] = nn.ran_at_us == self.t_us
+        r[start + n_obs + n_act + 1] = nn.inference_s * 1e6
 
     # ---------------------------------------------------------------- MAVLink
     def attach_mavlink(self, urls: list[str] | tuple[str, ...] | None = None, signing_key: bytes | None = None):
@@ -261,6 +307,13 @@ class Simulation:
 
 def _vec(prefix: str, axes: str, unit: str) -> list[str]:
     return [f"{prefix}_{a}_{unit}" for a in axes]
+
+
+def nn_log_columns(obs_size: int, action_size: int) -> list[str]:
+    """Columns added when a policy is loaded at start: its observation and action (held between its
+    calls), whether it was called this step, and the call's inference wall time."""
+    return ([f"nn_obs_{i}" for i in range(obs_size)] + [f"nn_act_{i}" for i in range(action_size)]
+            + ["nn_called", "nn_infer_us"])
 
 
 #: flight-log step columns (see flightstack/logs/README.md for the naming convention)

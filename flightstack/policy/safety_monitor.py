@@ -1,0 +1,135 @@
+"""The safety monitor: decides, every control step a policy flies, whether it may go on flying.
+
+Each check returns the reason for a fallback (the text after "NN fallback: ") or None. The autopilot
+calls them in the step itself, and on a reason flies that same step on PID (:mod:`flightstack.autopilot`).
+
+* **action**: not finite, or outside the authority the PID cascade itself is limited to by its parameters
+  (torque ≤ inertia × ``ATC_ACC_*_MAX``, body-rate setpoint ≤ ``ATC_RATE_*_MAX``, motor command 0 … 1,
+  collective thrust ≤ :func:`thrust_ceiling`);
+* **state**: attitude error beyond ``NN_MAX_ATT_ERR``, body rate beyond ``NN_MAX_RATE``, position error
+  beyond ``NN_MAX_POS_ERR``, or an invalid estimate;
+* **timing**: inference wall time (``time.perf_counter``) above ``NN_TIME_BUDGET`` × the policy period on
+  :data:`OVERRUNS_TO_TRIP` calls in a row. One late call is not enough: on a loaded machine the OS
+  preempts a 45 µs inference for over 5 ms about once in 300 calls (measured on the 2-core test machine),
+  while a policy that is really too slow is late every time.
+
+The attitude error is measured against the attitude setpoint of the cascade when there is one (spans
+starting at the attitude or rate loop), otherwise against level flight at the setpoint heading.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.control.attitude import attitude_error_rotvec
+from flightstack.frames import GRAVITY_MPS2
+from flightstack.params import ParamStore
+from flightstack.policy.span import Span
+
+OVERRUNS_TO_TRIP = 3
+
+
+@dataclass(frozen=True, slots=True)
+class ActionLimits:
+    low: np.ndarray
+    high: np.ndarray
+    thrust_max: float                     # collective thrust ceiling (fraction of total maximum thrust)
+
+
+def thrust_ceiling(params: ParamStore, hover_thrust: float) -> float:
+    """The most collective thrust the PID's own limits can ask for: ``PSC_ACCZ_MAX`` upwards at the
+    ``ANGLE_MAX`` tilt, capped at 1."""
+    accel = (GRAVITY_MPS2 + params["PSC_ACCZ_MAX"]) / GRAVITY_MPS2
+    return min(1.0, hover_thrust * accel / math.cos(math.radians(params["ANGLE_MAX"])))
+
+
+def action_limits(params: ParamStore, span: Span, hover_thrust: float) -> ActionLimits:
+    p = params
+    t_max = thrust_ceiling(p, hover_thrust)
+    if span.output == "torque_thrust":
+        acc = np.array([p["ATC_ACC_RP_MAX"], p["ATC_ACC_RP_MAX"], p["ATC_ACC_Y_MAX"]])
+        torque = acc * np.array([p["FRAME_IXX"], p["FRAME_IYY"], p["FRAME_IZZ"]])
+        return ActionLimits(np.append(-torque, 0.0), np.append(torque, t_max), t_max)
+    if span.output == "rate_setpoint":
+        rp, y = math.radians(p["ATC_RATE_RP_MAX"]), math.radians(p["ATC_RATE_Y_MAX"])
+        rate = np.array([rp, rp, y])
+        return ActionLimits(np.append(-rate, 0.0), np.append(rate, t_max), t_max)
+    return ActionLimits(np.zeros(4), np.ones(4), t_max)
+
+
+def collective_thrust(span: Span, action: np.ndarray) -> float:
+    """Collective thrust fraction of an action (motor commands are rotor-speed fractions: thrust ∝ speed²)."""
+    if span.output == "motors":
+        return float(np.mean(action * action))
+    return float(action[3])
+
+
+def check_action(span: Span, action: np.ndarray, limits: ActionLimits) -> str | None:
+    if not np.all(np.isfinite(action)):
+        return "output not finite"
+    names = span.action_names
+    for i in np.flatnonzero((action < limits.low) | (action > limits.high)):
+        return f"output {names[i]}={action[i]:.3g} outside [{limits.low[i]:.3g}, {limits.high[i]:.3g}]"
+    thrust = collective_thrust(span, action)
+    if thrust > limits.thrust_max:
+        return f"collective thrust {thrust:.2f} above {limits.thrust_max:.2f}"
+    return None
+
+
+def level_attitude_error_rad(quat: np.ndarray, yaw_rad: float) -> float:
+    """Angle between an attitude and level flight at heading ``yaw_rad``."""
+    half = 0.5 * yaw_rad
+    return attitude_error_angle_rad(quat, np.array([0.0, 0.0, math.sin(half), math.cos(half)]))
+
+
+def attitude_error_angle_rad(quat: np.ndarray, quat_sp: np.ndarray) -> float:
+    return float(np.linalg.norm(attitude_error_rotvec(quat, quat_sp)))
+
+
+@dataclass(frozen=True, slots=True)
+class StateLimits:
+    max_att_err_rad: float
+    max_rate_radps: float
+    max_pos_err_m: float
+
+    @classmethod
+    def from_params(cls, params: ParamStore) -> "StateLimits":
+        return cls(math.radians(params["NN_MAX_ATT_ERR"]), math.radians(params["NN_MAX_RATE"]),
+                   params["NN_MAX_POS_ERR"])
+
+
+def check_state(valid: bool, att_err_rad: float, rate_radps: np.ndarray, pos_err_ned_m: np.ndarray | None,
+                limits: StateLimits) -> str | None:
+    """``pos_err_ned_m``: setpoint − estimate (NaN on uncontrolled axes), None without a position setpoint."""
+    if not valid:
+        return "state estimate invalid"
+    if att_err_rad > limits.max_att_err_rad:
+        return f"attitude error {math.degrees(att_err_rad):.0f} deg > {math.degrees(limits.max_att_err_rad):.0f}"
+    rate = float(np.linalg.norm(rate_radps))
+    if rate > limits.max_rate_radps:
+        return f"body rate {math.degrees(rate):.0f} deg/s > {math.degrees(limits.max_rate_radps):.0f}"
+    if pos_err_ned_m is not None:
+        err = float(np.linalg.norm(np.nan_to_num(pos_err_ned_m, nan=0.0)))
+        if err > limits.max_pos_err_m:
+            return f"position error {err:.1f} m > {limits.max_pos_err_m:.1f}"
+    return None
+
+
+class InferenceTimer:
+    """Counts consecutive inference calls over budget; trips at :data:`OVERRUNS_TO_TRIP`."""
+
+    def __init__(self) -> None:
+        self.overruns = 0
+
+    def reset(self) -> None:
+        self.overruns = 0
+
+    def check(self, elapsed_s: float, budget_s: float) -> str | None:
+        self.overruns = self.overruns + 1 if elapsed_s > budget_s else 0
+        if self.overruns >= OVERRUNS_TO_TRIP:
+            return (f"inference {elapsed_s * 1e3:.1f} ms > budget {budget_s * 1e3:.1f} ms "
+                    f"({self.overruns} calls in a row)")
+        return None
