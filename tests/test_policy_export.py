@@ -3,8 +3,8 @@
 A small policy is made in the test (random-init 64-64 tanh MLP on the ``position_v1`` observation, four
 motor commands, non-trivial normalisation and action scaling), saved as a policy file and exported by the
 CLI in a subprocess. Each export is compared with the torch policy on 1,000 observations recorded in a
-SITL flight (hover, then a 4 m move) from the estimator's state with the runtime's observation builder;
-the C is compiled with the system compiler into a shared library called through ctypes.
+SITL flight log (the policy in shadow while PID hovers, then moves 4 m: the runtime's own observations of
+the estimator's state); the C is compiled with the system compiler into a shared library called through ctypes.
 """
 
 from __future__ import annotations
@@ -21,44 +21,32 @@ import onnxruntime
 import pytest
 import torch
 
-from flightstack.autopilot import TRACE_COLUMNS
-from flightstack.control.setpoints import PositionSetpoint
-from flightstack.frames import quat_to_euler
+from flightstack.logs.flight_log import read_flight_log
 from flightstack.policy import load_policy, save_policy
-from flightstack.policy.export_c import c_float
-from flightstack.policy.export_check import TOLERANCE, ExportMismatch, check_agrees, torch_actions
+from flightstack.policy.export_c import c_float, c_identifier, export_c
+from flightstack.policy.export_check import (TOLERANCE, ExportMismatch, check_agrees, random_observations,
+                                             torch_actions)
 from flightstack.policy.mlp import Mlp
 from flightstack.policy.observations import BUILDERS
-from flightstack.policy.span import ACTION_NAMES
+from flightstack.policy.policy_file import make_card, policy_net
 from scenario import fly_to_hover, make_sim
 
 N_OBS = 1000
 POLICY_RATE_HZ = 100.0
-SP_POS = slice(TRACE_COLUMNS.index("sp_pos_n_m"), TRACE_COLUMNS.index("sp_pos_d_m") + 1)
-MOTORS = slice(TRACE_COLUMNS.index("motor_0"), TRACE_COLUMNS.index("motor_3") + 1)
 C_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-shared", "-fPIC"]
-
-
-def make_card(n_obs: int) -> dict:
-    builder, names = BUILDERS["position_v1"], list(ACTION_NAMES["motors"])
-    rng = np.random.default_rng(7)
-    return {
-        "name": "export test 64x64", "vehicle": "quad", "span": ["position", "mixer"], "output": "motors",
-        "observation": {"builder": builder.name, "size": n_obs, "names": builder.names(names)},
-        "obs_mean": rng.normal(0.0, 0.3, n_obs).tolist(), "obs_std": rng.uniform(0.2, 3.0, n_obs).tolist(),
-        "action": {"size": 4, "names": names, "scale": [0.40, 0.45, 0.50, 0.35], "offset": [0.55, 0.50, 0.60, 0.45]},
-        "rate_hz": POLICY_RATE_HZ,
-        "architecture": {"type": "mlp", "hidden": [64, 64], "activation": "tanh", "output_activation": "tanh"},
-        "provenance": {"trainer": "none: random initialisation in tests/test_policy_export.py", "seed": 3},
-    }
 
 
 @pytest.fixture(scope="module")
 def policy_path(tmp_path_factory):
+    rng = np.random.default_rng(7)
     n_obs = BUILDERS["position_v1"].size(4)
+    card = make_card("export test 64x64", "position..mixer", "motors", rate_hz=POLICY_RATE_HZ,
+                     obs_mean=rng.normal(0.0, 0.3, n_obs), obs_std=rng.uniform(0.2, 3.0, n_obs),
+                     scale=[0.40, 0.45, 0.50, 0.35], offset=[0.55, 0.50, 0.60, 0.45],
+                     provenance={"trainer": "none: random initialisation in tests/test_policy_export.py"})
     torch.manual_seed(3)
     path = tmp_path_factory.mktemp("policy") / "policy.pt"
-    save_policy(path, make_card(n_obs), Mlp(n_obs, 4, [64, 64]))
+    save_policy(path, card, Mlp(n_obs, 4, [64, 64]))
     return path
 
 
@@ -68,26 +56,22 @@ def policy(policy_path):
 
 
 @pytest.fixture(scope="module")
-def recorded_obs() -> np.ndarray:
-    """1,000 observations at the policy's 100 Hz from a SITL flight on the estimator's state: GUIDED hover at
-    10 m, then a 4 m move north-east; position setpoint from the autopilot's trace, yaw setpoint held at
-    the take-off heading, previous action = the motor commands of the step before."""
-    builder = BUILDERS["position_v1"]
-    with make_sim(seed=4) as sim:
+def recorded_obs(policy_path, tmp_path_factory) -> np.ndarray:
+    """1,000 observations from a SITL flight log: the policy runs in shadow (PID flies, the policy is fed
+    every observation at its 100 Hz and the log records them) through a GUIDED hover at 10 m and a 4 m
+    move north-east; the observations are the log's nn_obs columns of the steps the policy ran."""
+    log_dir = tmp_path_factory.mktemp("flight")
+    with make_sim(seed=4, policy_path=policy_path, log_dir=log_dir) as sim:
         fly_to_hover(sim, settle_s=1.0)
-        ap = sim.autopilot
-        yaw_sp_rad = float(quat_to_euler(ap.state.quat)[2])
-        assert sim.goto(3.0, 3.0, ap.home_ned_m[2] - 10.0).ok
-        every = round(1e6 / POLICY_RATE_HZ / sim.dt_us)
-        obs = []
-        while len(obs) < N_OBS:
-            prev_motors = ap.trace[MOTORS].copy()
-            for _ in range(every):
-                sim.step()
-            sp = PositionSetpoint(ap.trace[SP_POS].copy(), yaw_sp_rad)
-            obs.append(builder.build(ap.state, sp, prev_motors))
-    obs = np.array(obs, dtype=np.float32)
-    assert np.isfinite(obs).all() and np.ptp(obs[:, 12:15], axis=0).max() > 1.0   # the move shows in vel_err
+        assert sim.goto(3.0, 3.0, sim.autopilot.home_ned_m[2] - 10.0).ok
+        sim.run_for(N_OBS / POLICY_RATE_HZ + 0.1)
+    table = read_flight_log(log_dir).table
+    n_obs = BUILDERS["position_v1"].size(4)
+    ran = np.asarray(table.column("nn_called")) == 1
+    obs = np.column_stack([np.asarray(table.column(f"nn_obs_{i}"))[ran] for i in range(n_obs)])[-N_OBS:]
+    obs = obs.astype(np.float32)                    # what the runtime feeds the network
+    assert obs.shape == (N_OBS, n_obs) and np.isfinite(obs).all()
+    assert np.ptp(obs[:, 9:15], axis=0).max() > 0.3       # the move shows in the position/velocity errors
     return obs
 
 
@@ -100,9 +84,11 @@ def assert_close(got: np.ndarray, policy, obs: np.ndarray, what: str) -> None:
     want = torch_actions(policy.net, obs)
     assert got.shape == want.shape == (len(obs), 4)
     err = np.abs(got.astype(np.float64) - want).max()
+    print(f"{what}: max |Δaction| {err:.3g} over {len(obs)} recorded observations")
     assert err <= TOLERANCE, f"{what}: max |Δaction| {err:.3g} > {TOLERANCE:g} over {len(obs)} observations"
 
 
+@pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
 def test_torchscript_export_matches_torch(policy_path, policy, recorded_obs, tmp_path):
     out = tmp_path / "policy.torchscript"
     done = export(policy_path, "torchscript", out)
@@ -142,18 +128,40 @@ def test_c_export_compiles_and_matches_torch(policy_path, policy, recorded_obs, 
     header = (tmp_path / "hover_nn.h").read_text()
     assert "#define EXPORT_TEST_64X64_OBS_SIZE 22" in header and "#define EXPORT_TEST_64X64_ACTION_SIZE 4" in header
     assert "void export_test_64x64_policy(const float obs[EXPORT_TEST_64X64_OBS_SIZE]" in header
-    assert "static const float w1[64][64]" in (tmp_path / "hover_nn.c").read_text()
+    assert "static const float w0[22][64]" in (tmp_path / "hover_nn.c").read_text()   # transposed: [in][out]
     lib_path = tmp_path / "libhover_nn.so"
     compile_shared(tmp_path / "hover_nn.c", lib_path)
-    fn = ctypes.CDLL(str(lib_path)).export_test_64x64_policy
+    got = load_c_policy(lib_path, "export_test_64x64")(recorded_obs)
+    assert_close(got, policy, recorded_obs, "compiled C")
+
+
+def load_c_policy(lib_path, name: str):
+    fn = getattr(ctypes.CDLL(str(lib_path)), f"{name}_policy")
     fn.argtypes = [ctypes.POINTER(ctypes.c_float), ctypes.POINTER(ctypes.c_float)]
     fn.restype = None
-    got = np.zeros((len(recorded_obs), 4), dtype=np.float32)
-    obs = np.ascontiguousarray(recorded_obs)
     f32p = ctypes.POINTER(ctypes.c_float)
-    for i in range(len(obs)):
-        fn(obs[i].ctypes.data_as(f32p), got[i].ctypes.data_as(f32p))
-    assert_close(got, policy, recorded_obs, "compiled C")
+
+    def run(obs: np.ndarray) -> np.ndarray:
+        obs = np.ascontiguousarray(obs, dtype=np.float32)
+        out = np.zeros((len(obs), 4), dtype=np.float32)
+        for i in range(len(obs)):
+            fn(obs[i].ctypes.data_as(f32p), out[i].ctypes.data_as(f32p))
+        return out
+    return run
+
+
+@pytest.mark.parametrize("activation", ["relu", "elu"])
+def test_c_export_of_other_activations_matches_torch(activation, tmp_path):
+    card = make_card(f"act {activation}", "attitude..rate", "torque_thrust", hidden=(16, 16),
+                     activation=activation, output_activation="none", scale=[0.1, 0.1, 0.05, 0.6],
+                     offset=[0.0, 0.0, 0.0, 0.3])
+    torch.manual_seed(5)
+    policy = policy_net(card, Mlp(card["observation"]["size"], 4, [16, 16], activation, "none")).eval()
+    _, source = export_c(card, policy, tmp_path / "act")
+    compile_shared(source, tmp_path / "libact.so")
+    obs = random_observations(card, 200, seed=1)
+    err = np.abs(load_c_policy(tmp_path / "libact.so", c_identifier(card["name"]))(obs) - torch_actions(policy, obs))
+    assert err.max() <= TOLERANCE
 
 
 def test_c_float_literals_round_trip_float32():

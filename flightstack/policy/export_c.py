@@ -7,8 +7,8 @@ its modules and buffers, so it computes what the network computes.
 
 The generated ``void <name>_policy(const float obs[N], float action[M])`` takes the RAW observation and
 writes the PHYSICAL action: ``action = offset + scale * mlp((obs - obs_mean) / obs_std)``, in float32
-throughout (what a Cortex-M FPU does), weights as ``static const float`` arrays, no allocation, only
-``tanhf`` from ``<math.h>`` (libm, part of C99).
+throughout (what a Cortex-M FPU does), weights as ``static const float`` arrays, no allocation, nothing
+but ``tanhf`` (or ``expm1f`` for ELU) from ``<math.h>`` (libm, part of C99).
 
 Hand-written code generation: no maintained library emits a self-contained C file pair from a torch MLP
 with our observation normalisation and action scaling (emlearn converts scikit-learn/Keras networks into
@@ -149,18 +149,25 @@ def c_sources(card: dict, policy: PolicyNet, header_name: str) -> tuple[str, str
              *(_array(name, getattr(policy, buffer).numpy()) for name, buffer in
                (("obs_mean", "obs_mean"), ("obs_std", "obs_std"), ("action_scale", "scale"),
                 ("action_offset", "offset")))]
+    parts.append("/* Layer weights transposed, w<k>[in][out] = torch's weight[out][in]: see dense(). */\n")
     for i, (w, b, _) in enumerate(layers):
-        parts += [_array(f"w{i}", w), _array(f"b{i}", b)]
+        parts += [_array(f"w{i}", w.T), _array(f"b{i}", b)]
     parts.append(
-        "\n/* y = w x + b for one layer, w row-major [n_out][n_in] as torch.nn.Linear stores it. */\n"
-        "static void dense(const float *w, const float *b, const float *x, float *y, int n_in, int n_out)\n"
+        "\n/* y = W x + b for one layer; wt is W transposed, [n_in][n_out]. Each y[o] still sums\n"
+        " * b[o] + W[o][0] x[0] + W[o][1] x[1] + ... in input order, but the inner loop runs over outputs,\n"
+        " * contiguous and independent, so a compiler vectorises it without reassociating any sum. */\n"
+        "static void dense(const float *restrict wt, const float *restrict b, const float *restrict x,\n"
+        "                  float *restrict y, int n_in, int n_out)\n"
         "{\n"
         "    for (int o = 0; o < n_out; ++o) {\n"
-        "        float acc = b[o];\n"
-        "        for (int i = 0; i < n_in; ++i) {\n"
-        "            acc += w[o * n_in + i] * x[i];\n"
+        "        y[o] = b[o];\n"
+        "    }\n"
+        "    for (int i = 0; i < n_in; ++i) {\n"
+        "        const float xi = x[i];\n"
+        "        const float *row = wt + i * n_out;\n"
+        "        for (int o = 0; o < n_out; ++o) {\n"
+        "            y[o] += row[o] * xi;\n"
         "        }\n"
-        "        y[o] = acc;\n"
         "    }\n"
         "}\n\n")
     body = [f"void {name}_policy(const float obs[{macro}_OBS_SIZE], float action[{macro}_ACTION_SIZE])\n{{\n"]
