@@ -112,7 +112,7 @@ def _run_sitl(args: argparse.Namespace) -> int:
 
 def _run_export(args: argparse.Namespace) -> int:
     from flightstack.policy.export import export_policy
-    from flightstack.policy.export_check import ExportMismatch
+    from flightstack.policy.export_check import N_CHECK, ExportMismatch
     from flightstack.policy.policy_file import PolicyFileError
     try:
         done = export_policy(args.policy, args.to, args.out)
@@ -126,7 +126,8 @@ def _run_export(args: argparse.Namespace) -> int:
     except (ExportMismatch, OSError, ValueError) as exc:
         print(f"flightstack export: {exc}", file=sys.stderr)
         return 1
-    check = "" if done.max_error is None else f" (agrees with torch to {done.max_error:.2g})"
+    check = "" if done.max_error is None else (f" (agrees with torch to {done.max_error:.2g} on {N_CHECK} "
+                                                f"random observations)")
     print(f"wrote {', '.join(map(str, done.paths))}{check}")
     return 0
 
