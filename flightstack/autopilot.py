@@ -347,11 +347,11 @@ class Autopilot:
     def _enter_mode(self, mode: CopterMode, why: str = "") -> None:
         changed = mode != self.mode
         self.mode = mode
-        if self.nn is not None and self.nn.flying and not self._mode_allows_policy(mode):
-            self._fallback(f"mode {mode.name} not in NN_IN_MODES", Severity.WARNING)
         self.tasks[mode].activate(self._context())
         if changed:
             self.events.emit(self.t_us, Severity.INFO, f"Mode {mode.name}" + (f" ({why})" if why else ""))
+        if self.nn is not None and self.nn.flying and not self._mode_allows_policy(mode):
+            self._fallback(f"mode {mode.name} not in NN_IN_MODES", Severity.WARNING)
 
     def _guided(self) -> GuidedTask | CommandResult:
         if self.mode != CopterMode.GUIDED:

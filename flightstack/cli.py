@@ -54,6 +54,15 @@ def _positive(text: str) -> float:
     return value
 
 
+def _span(text: str) -> str:
+    from flightstack.policy.span import parse_span_name
+    try:
+        parse_span_name(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def _mavlink_url(text: str) -> str:
     from flightstack.mavlink.transport import parse_url
     try:
@@ -87,6 +96,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--signing-key", default=None, metavar="FILE",
                    help="MAVLink 2 signing key: 64 hex digits, 32 raw bytes, or a passphrase (MAVProxy's "
                         "'signing setup' key); state-changing messages must then be signed")
+    s.add_argument("--policy", default=None, metavar="FILE",
+                   help="neural policy file (flightstack-policy/1) loaded at start; it runs in shadow until "
+                        "NN_ENABLE=1 (or --controller neural). 'raptor' is reserved for the RAPTOR foundation policy")
+    s.add_argument("--policy-span", type=_span, default=None, metavar="FIRST..LAST",
+                   help="refuse a policy file whose span is not this one (e.g. attitude..rate)")
+    s.add_argument("--controller", choices=("pid", "neural"), default="pid",
+                   help="what flies from boot: pid, or neural (NN_ENABLE starts at 1; without --policy, the "
+                        "shipped default policy)")
     s.add_argument("--demo", action="store_true",
                    help="fly a scripted takeoff to 10 m, hover and land, printing the state once a second")
     e = sub.add_parser("export", help="export a policy file for hardware: TorchScript, ONNX or C99 source")

@@ -16,6 +16,24 @@ from sitl.home import DEFAULT_HOME
 from sitl.simulation import SimConfig, Simulation, WindConfig
 
 
+#: the policy ``--controller neural`` flies when no ``--policy`` is given (shipped by the training issue)
+DEFAULT_POLICY_PATH = Path(__file__).resolve().parent.parent / "models" / "policies" / "default.pt"
+
+
+def policy_path_from_args(args: argparse.Namespace) -> Path | None:
+    """The policy file to load, or ValueError with the reason none can be."""
+    if args.policy == "raptor":
+        raise ValueError("--policy raptor: RAPTOR support is not implemented yet")
+    if args.policy is not None:
+        return Path(args.policy)
+    if args.controller == "neural":
+        if not DEFAULT_POLICY_PATH.is_file():
+            raise ValueError(f"--controller neural without --policy needs the shipped default policy "
+                             f"{DEFAULT_POLICY_PATH}, and none is shipped yet: give --policy FILE")
+        return DEFAULT_POLICY_PATH
+    return None
+
+
 def config_from_args(args: argparse.Namespace) -> SimConfig:
     log_dir = None
     if not args.no_log:
@@ -23,7 +41,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
     wind = WindConfig(*args.wind) if args.wind else WindConfig()
     return SimConfig(vehicle=args.vehicle, seed=args.seed, home=args.home or DEFAULT_HOME,
                      speedup=args.speedup, duration_s=args.duration, log_dir=log_dir, wind=wind,
-                     state_source=args.state, params_path=args.params)
+                     state_source=args.state, params_path=args.params, policy_path=policy_path_from_args(args),
+                     policy_span=args.policy_span, controller=args.controller)
 
 
 def status_line(sim: Simulation) -> str:
@@ -62,6 +81,11 @@ def run_sitl(args: argparse.Namespace) -> int:
     sim.step_hooks.append(report)
     where = f", log {sim.config.log_dir}" if sim.config.log_dir else ""
     print(f"flightstack SITL: {args.vehicle}, seed {args.seed}, speedup {args.speedup:g}{where}", flush=True)
+    if sim.autopilot.nn is not None:
+        p = sim.autopilot.nn.policy
+        print(f"policy: {p.name} ({p.span} → {p.span.output}, {p.rate_hz:g} Hz) from {p.path}, "
+              f"{'engaged from boot' if args.controller == 'neural' else 'in shadow (NN_ENABLE=1 engages)'}",
+              flush=True)
     print("MAVLink: " + ", ".join(f"{t.url} (local {h}:{p})" for t, (h, p) in
                                   zip(endpoint.transports, endpoint.local_addresses))
           + (", signed" if args.signing_key else ""), flush=True)

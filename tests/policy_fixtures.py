@@ -3,6 +3,7 @@ own proportional gains (so the policy flies like a P cascade), and faulty varian
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -74,15 +75,15 @@ class NanAfter(Policy):
 
 
 class Slow(Policy):
-    """Flies like ``base`` but each call really takes ``delay_s`` longer (it sleeps)."""
+    """Flies like ``base`` but each of its next ``slow_calls`` calls really takes ``delay_s`` longer (it sleeps)."""
 
-    def __init__(self, base: Policy, delay_s: float, after_calls: int = 0):
+    def __init__(self, base: Policy, delay_s: float, slow_calls: float = math.inf):
         super().__init__(base.card, base.net, base.path)
         self.delay_s = delay_s
-        self.after_calls = after_calls
+        self.slow_calls = slow_calls
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        self.after_calls -= 1
-        if self.after_calls < 0:
+        if self.slow_calls > 0:
+            self.slow_calls -= 1
             time.sleep(self.delay_s)
         return super().act(obs)

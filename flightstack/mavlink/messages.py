@@ -44,6 +44,8 @@ UINT16_MAX = 65535
 INT16_MAX = 32767
 TAKEOFF_DONE_M = 0.5               # TAKEOFF landed-state ends this close to the takeoff altitude
 STATUSTEXT_BYTES = 50
+#: NAMED_VALUE_INT telling which controller flies while a policy is loaded: 0 PID (policy in shadow), 1 neural
+NN_ACTIVE_NAME = b"NN_ACTIVE"
 
 _MOTORS = slice(TRACE_COLUMNS.index("motor_0"), TRACE_COLUMNS.index("motor_3") + 1)
 _SP_POS = slice(TRACE_COLUMNS.index("sp_pos_n_m"), TRACE_COLUMNS.index("sp_pos_d_m") + 1)
@@ -171,6 +173,7 @@ class Telemetry:
             m.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: self.nav_controller_output,
             m.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
             m.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            m.MAVLINK_MSG_ID_NAMED_VALUE_INT: self.nn_active,
         }
         if mission_service is not None:
             self.builders[m.MAVLINK_MSG_ID_MISSION_CURRENT] = mission_service.mission_current_msg
@@ -452,6 +455,13 @@ class Telemetry:
         return m.MAVLink_sim_state_message(w, x, y, z, roll, pitch, yaw, float(f[0]), float(f[1]), float(f[2]),
                                            float(r[0]), float(r[1]), float(r[2]), lat, lon, alt, 0.0, 0.0,
                                            float(v[0]), float(v[1]), float(v[2]), _e7(lat), _e7(lon))
+
+    def nn_active(self) -> m.MAVLink_message | None:
+        """NAMED_VALUE_INT ``NN_ACTIVE`` (none without a loaded policy). HEARTBEAT keeps reporting the
+        flight mode, as ground stations decode it; no SYS_STATUS bit means "learned controller"."""
+        if self.ap.nn is None:
+            return None
+        return m.MAVLink_named_value_int_message(self._boot_ms(), NN_ACTIVE_NAME, int(self.ap.controller == "neural"))
 
     def autopilot_version(self) -> m.MAVLink_message:
         custom = flightstack.__version__.encode()[:8].ljust(8, b"\0")

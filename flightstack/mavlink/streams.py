@@ -31,6 +31,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     m.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     m.MAVLINK_MSG_ID_SIM_STATE: 4.0,
+    m.MAVLINK_MSG_ID_NAMED_VALUE_INT: 1.0,        # NN_ACTIVE, only while a policy is loaded
 }
 
 #: REQUEST_DATA_STREAM groups, as ArduPilot's GCS_MAVLINK stream lists assign them

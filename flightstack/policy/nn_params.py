@@ -14,7 +14,7 @@ NN_PARAMS = [
       "set back to 0 by the safety monitor)", integer=True),
     P("NN_MAX_ATT_ERR", 30.0, 1.0, 180.0, "deg", "safety monitor: largest attitude error a policy may fly"),
     P("NN_MAX_RATE", 360.0, 10.0, 2000.0, "deg/s", "safety monitor: largest body rate (norm) a policy may fly"),
-    P("NN_MAX_POS_ERR", 5.0, 0.1, 1000.0, "m", "safety monitor: largest position error a policy may fly"),
+    P("NN_MAX_POS_ERR", 5.0, 0.01, 1000.0, "m", "safety monitor: largest position error a policy may fly"),
     P("NN_IN_MODES", DEFAULT_NN_MODES, 0, (1 << 10) - 1, "",
       "bitmask of flight modes a policy may fly in, bit n = mode number n (STABILIZE 0, ALT_HOLD 2, AUTO 3, "
       "GUIDED 4, LOITER 5, RTL 6, LAND 9); default 48 = GUIDED + LOITER", integer=True),
