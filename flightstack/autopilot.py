@@ -161,9 +161,10 @@ class Autopilot:
         self._record(motors)
         return ActuatorCommand(sample.t_us, self.armed, motors)
 
-    def _pid_inner(self, state: VehicleState, dt_s: float) -> np.ndarray:
-        """The 400 Hz PID part of the cascade: attitude → rate → mixer."""
-        self._rate_sp = self.loops["attitude"].update(self._att_sp, state, dt_s)
+    def _pid_inner(self, state: VehicleState, dt_s: float, rate_sp: RateSetpoint | None = None) -> np.ndarray:
+        """The 400 Hz PID part of the cascade: attitude → rate → mixer (from ``rate_sp`` when the attitude
+        loop has already run this step)."""
+        self._rate_sp = self.loops["attitude"].update(self._att_sp, state, dt_s) if rate_sp is None else rate_sp
         out = self._pid_out = self.loops["rate"].update(self._rate_sp, state, dt_s)
         motors = self.mixer.mix(out.thrust, out.torque_frd_nm, in_flight=not self.land_detector.landed)
         self.trace[_TORQUE] = out.torque_frd_nm
@@ -555,13 +556,16 @@ class Autopilot:
                 self._clear_nn_enable()
             else:
                 self._engage(state)
+        rate_sp = None
         if nn.flying:
             motors = self._policy_step(state, dt_s)
             if motors is not None:
                 return motors
+            if nn.span.first == "rate":
+                rate_sp = self._rate_sp                  # the attitude loop above the span ran this step
         if self._nav_stale:
             self._nav_loops(self._task_sp, state, self._nav_dt_s)
-        motors = self._pid_inner(state, dt_s)
+        motors = self._pid_inner(state, dt_s, rate_sp)
         self._shadow(state)
         self._nn_prev = self._pid_command(motors)
         return motors

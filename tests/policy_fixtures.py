@@ -9,6 +9,10 @@ import time
 import numpy as np
 import torch
 
+from flightstack.control.attitude import attitude_error_rotvec
+from flightstack.control.mixer import QuadMixer
+from flightstack.control.thrust_vector import attitude_from_accel, limit_tilt
+from flightstack.frames import quat_from_dcm
 from flightstack.params import ParamStore
 from flightstack.policy.mlp import Mlp
 from flightstack.policy.policy import Policy
@@ -87,3 +91,34 @@ class Slow(Policy):
             self.slow_calls -= 1
             time.sleep(self.delay_s)
         return super().act(obs)
+
+
+class HeadingFrameCascade(Policy):
+    """A position-span policy computed from its observation alone (``position_v1``): the PID's P terms
+    (position → velocity → attitude, and for ``motors`` the rate loop and the mixer) redone in the heading
+    frame the builder presents, with a fixed hover thrust. No integrators: it holds a hover, with a
+    small steady offset, which is all the runtime tests ask of it."""
+
+    def __init__(self, params: ParamStore, output: str, hover_thrust: float):
+        card = make_card(f"heading_cascade_{output}", "position..mixer" if output == "motors" else "position..rate",
+                         output, hidden=(), output_activation="none",
+                         provenance={"trainer": "tests/policy_fixtures.py", "method": "PID P terms, by hand"})
+        super().__init__(card, policy_net(card, Mlp(card["observation"]["size"], 4, [], output_activation="none")))
+        p = params
+        self.k_pos = np.array([p["PSC_POSXY_P"], p["PSC_POSXY_P"], p["PSC_POSZ_P"]])
+        self.k_vel = np.array([p["PSC_VELXY_P"], p["PSC_VELXY_P"], p["PSC_VELZ_P"]])
+        self.k_att = np.array([p["ATC_ANG_RLL_P"], p["ATC_ANG_PIT_P"], p["ATC_ANG_YAW_P"]])
+        self.torque_gain = _inertia(p) * np.array([p[f"ATC_RAT_{a}_P"] for a in AXES])
+        self.tilt_max_rad = math.radians(p["ANGLE_MAX"])
+        self.hover_thrust = hover_thrust
+        self.mixer = QuadMixer(p)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        att = obs[:9].reshape(3, 3)
+        pos_err, vel_err, rate = obs[9:12], obs[12:15], obs[15:18]
+        accel = limit_tilt(self.k_vel * (self.k_pos * pos_err + vel_err), self.tilt_max_rad)
+        quat_sp, thrust = attitude_from_accel(accel, 0.0, self.hover_thrust)
+        rate_sp = self.k_att * np.array(attitude_error_rotvec(quat_from_dcm(att), quat_sp))
+        if self.span.output == "rate_setpoint":
+            return np.append(rate_sp, thrust)
+        return self.mixer.mix(thrust, self.torque_gain * (rate_sp - rate), in_flight=True)

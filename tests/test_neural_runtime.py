@@ -24,7 +24,7 @@ from flightstack.policy.observations import BUILDERS
 from flightstack.policy.policy_file import load_policy
 from flightstack.vehicle_state import VehicleState
 from mavlink_sitl import Gcs, SitlThread, free_port
-from policy_fixtures import NanAfter, Slow, linear_policy_file
+from policy_fixtures import HeadingFrameCascade, NanAfter, Slow, linear_policy_file
 from scenario import first_index, fly_to_hover, make_sim
 
 SPAN = "attitude..rate"
@@ -300,3 +300,30 @@ def test_bad_policy_files_stop_the_sitl_at_start(policy_file, tmp_path):
         assert proc.returncode == 2, (args, err)
         lines = err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("flightstack sitl: error:") and why in lines[0], (args, err)
+
+
+@pytest.mark.parametrize("span", ["rate..rate", "position..rate", "position..mixer"])
+def test_every_span_flies_a_hover(span, tmp_path):
+    """The runtime wires each span: what feeds the policy, what it replaces, what runs below it."""
+    with make_sim(seed=11, log_dir=tmp_path) as sim:
+        ap = sim.autopilot
+        fly_to_hover(sim, settle_s=2.0)
+        if span == "rate..rate":
+            assert ap.load_policy(linear_policy_file(tmp_path / "rate.pt", ap.params, span)).ok
+        else:
+            output = "motors" if span.endswith("mixer") else "rate_setpoint"
+            assert ap.load_policy(HeadingFrameCascade(ap.params, output, ap.hover.value)).ok
+        sim.run_for(0.5)
+        hold = ap.state.pos_ned_m.copy()
+        ap.params.set("NN_ENABLE", 1)
+        sim.run_for(5.0)
+        assert ap.controller == "neural", _texts(ap)
+        assert np.linalg.norm(sim.truth.pos_ned_m - hold) < 0.3
+    log = read_flight_log(tmp_path)
+    row = first_index(log.column("controller") == 1, "the policy flew")
+    assert log.column("controller")[row:].all()
+    assert _altitude_transient_m(log, row) <= 0.2
+    vel_sp, rate_sp = log.column("sp_vel_n_mps")[row:], log.column("sp_rate_x_radps")[row:]
+    assert np.isnan(vel_sp).all() == span.startswith("position")      # position and velocity PID skipped
+    assert np.isnan(rate_sp).all() == (span == "position..mixer")     # no rate setpoint exists
+    assert np.isnan(log.column("out_torque_x_nm")[row:]).all() == (span == "position..mixer")

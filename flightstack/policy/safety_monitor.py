@@ -70,9 +70,11 @@ def collective_thrust(span: Span, action: np.ndarray) -> float:
 def check_action(span: Span, action: np.ndarray, limits: ActionLimits) -> str | None:
     if not np.all(np.isfinite(action)):
         return "output not finite"
-    names = span.action_names
-    for i in np.flatnonzero((action < limits.low) | (action > limits.high)):
-        return f"output {names[i]}={action[i]:.3g} outside [{limits.low[i]:.3g}, {limits.high[i]:.3g}]"
+    outside = np.flatnonzero((action < limits.low) | (action > limits.high))
+    if outside.size:
+        i = outside[0]
+        return (f"output {span.action_names[i]}={action[i]:.3g} outside "
+                f"[{limits.low[i]:.3g}, {limits.high[i]:.3g}]")
     thrust = collective_thrust(span, action)
     if thrust > limits.thrust_max:
         return f"collective thrust {thrust:.2f} above {limits.thrust_max:.2f}"

@@ -64,10 +64,6 @@ class Span:
         return ("rate",) if self.output == "rate_setpoint" else ()
 
     @property
-    def replaces_mixer(self) -> bool:
-        return self.output == "motors"
-
-    @property
     def action_names(self) -> tuple[str, ...]:
         return ACTION_NAMES[self.output]
 
