@@ -127,6 +127,7 @@ class Autopilot:
         self.nn: NeuralController | None = None          # the loaded policy, shadow or flying
         self._nn_prev = np.zeros(4)                      # command applied at the policy's output level
         self._nav_stale = False                          # nav-rate PID loops must run before the next mix
+        params.set("NN_ENABLE", 0, persist=False)        # always boots on PID, whatever the file says
         params.on_change(self._on_param_change)
         params.guard("NN_ENABLE", self._guard_nn_enable)
 
@@ -185,9 +186,6 @@ class Autopilot:
             self.events.emit(self.t_us, Severity.INFO, "Airborne")
         self._check_failsafes(state, dt_s)
         self._auto_disarm()
-        if self.nn is None and p["NN_ENABLE"] == 1:
-            self.events.emit(self.t_us, Severity.WARNING, "NN_ENABLE 1 but no policy loaded: PID flies")
-            self._clear_nn_enable()
         self.hover.update(self._thrust_demand(), state, self.armed and not landed, dt_s)
         ctx = self._context()
         self._task_sp = setpoint = self.tasks[self.mode].update(ctx, dt_s)

@@ -268,9 +268,12 @@ def test_mode_changes_failsafes_and_the_envelope_return_to_pid(policy_file):
         assert ap.armed and not ap.landed
 
 
-def test_controller_neural_engages_from_boot(policy_file):
+def test_controller_neural_engages_from_boot(policy_file, tmp_path):
     with pytest.raises(ValueError, match="needs a policy"):
         make_sim(controller="neural")
+    (tmp_path / "saved.parm").write_text("NN_ENABLE 1\n")
+    with make_sim(policy_path=policy_file, params_path=tmp_path / "saved.parm") as sim:
+        assert sim.params["NN_ENABLE"] == 0                  # a saved 1 does not engage a policy at boot
     with make_sim(seed=10, policy_path=policy_file, controller="neural") as sim:
         assert sim.params["NN_ENABLE"] == 1
         fly_to_hover(sim, settle_s=1.0)

@@ -11,7 +11,7 @@ DEFAULT_NN_MODES = (1 << CopterMode.GUIDED) | (1 << CopterMode.LOITER)
 NN_PARAMS = [
     P("NN_ENABLE", 0, 0, 1, "",
       "controller: 0 PID, 1 the loaded neural policy (refused without a policy or outside its envelope; "
-      "set back to 0 by the safety monitor)", integer=True),
+      "set back to 0 by the safety monitor; boots at 0 whatever the parameter file says)", integer=True),
     P("NN_MAX_ATT_ERR", 30.0, 1.0, 180.0, "deg", "safety monitor: largest attitude error a policy may fly"),
     P("NN_MAX_RATE", 360.0, 10.0, 2000.0, "deg/s", "safety monitor: largest body rate (norm) a policy may fly"),
     P("NN_MAX_POS_ERR", 5.0, 0.01, 1000.0, "m", "safety monitor: largest position error a policy may fly"),
