@@ -19,7 +19,9 @@ from pathlib import Path
 
 import pytest
 
-PROMPT = re.compile(r"^(?:[A-Z0-9_]+> )+")     # MAVProxy prints its "GUIDED> " prompt in front of output lines
+# MAVProxy prints its "GUIDED> " prompt without a newline, so it lands in front of the next output line, or
+# behind a line it interrupted ("RTL_ALT          20.0GUIDED> ")
+PROMPT = re.compile(r"^(?:[A-Z0-9_]+> )+|(?:[A-Z][A-Z_]*> ?)+$")
 
 
 def executable(name: str) -> str:
