@@ -126,6 +126,7 @@ class Autopilot:
         self._pid_out = TorqueThrustSetpoint(np.zeros(3), 0.0)
         self.nn: NeuralController | None = None          # the loaded policy, shadow or flying
         self._nn_prev = np.zeros(4)                      # command applied at the policy's output level
+        self._nn_state_limits: monitor.StateLimits | None = None   # from the parameters; None: recompute
         self._nav_stale = False                          # nav-rate PID loops must run before the next mix
         params.set("NN_ENABLE", 0, persist=False)        # always boots on PID, whatever the file says
         params.on_change(self._on_param_change)
@@ -450,6 +451,7 @@ class Autopilot:
         self.replace_loop(slot, self.pid_loops[slot])
 
     def _on_param_change(self, name: str, value: float) -> None:
+        self._nn_state_limits = None                     # read again from the parameters when next needed
         for loop in self.pid_loops.values():
             loop.configure()
         self.mixer.configure()
@@ -540,8 +542,10 @@ class Autopilot:
             att_err = monitor.level_attitude_error_rad(state.quat, task_sp.yaw_rad)
         pos_err = task_sp.pos_ned_m - state.pos_ned_m if isinstance(task_sp, PositionSetpoint) else None
         valid = state.valid and self.estimator.healthy
-        return monitor.check_state(valid, att_err, state.rate_frd_radps, pos_err,
-                                   monitor.StateLimits.from_params(self.params))
+        limits = self._nn_state_limits
+        if limits is None:
+            limits = self._nn_state_limits = monitor.StateLimits.from_params(self.params)
+        return monitor.check_state(valid, att_err, state.rate_frd_radps, pos_err, limits)
 
     def _fly_with_policy(self, state: VehicleState, dt_s: float) -> np.ndarray:
         nn = self.nn
@@ -565,17 +569,21 @@ class Autopilot:
             self._nav_loops(self._task_sp, state, self._nav_dt_s)
         motors = self._pid_inner(state, dt_s, rate_sp)
         self._shadow(state)
-        self._nn_prev = self._pid_command(motors)
+        self._store_pid_command(motors)
         return motors
 
-    def _pid_command(self, motors: np.ndarray) -> np.ndarray:
-        """The PID's command of this step at the policy's output level (its "previous action" in shadow)."""
-        out = self.nn.span.output
+    def _store_pid_command(self, motors: np.ndarray) -> None:
+        """The PID's command of this step at the policy's output level into ``_nn_prev`` (the policy's
+        "previous action" in shadow); written in place, as it runs every step."""
+        prev, out = self._nn_prev, self.nn.span.output
         if out == "torque_thrust":
-            return np.append(self._pid_out.torque_frd_nm, self._pid_out.thrust)
-        if out == "rate_setpoint":
-            return np.append(self._rate_sp.rate_frd_radps, self._rate_sp.thrust)
-        return motors.copy()
+            prev[:3] = self._pid_out.torque_frd_nm
+            prev[3] = self._pid_out.thrust
+        elif out == "rate_setpoint":
+            prev[:3] = self._rate_sp.rate_frd_radps
+            prev[3] = self._rate_sp.thrust
+        else:
+            prev[:] = motors
 
     def _span_input(self):
         return {"position": self._task_sp, "velocity": self._vel_sp, "attitude": self._att_sp,
@@ -661,7 +669,7 @@ class Autopilot:
                 thrust, vec = out.thrust, out.torque_frd_nm
             motors = self.mixer.mix(thrust, vec, in_flight=not self.land_detector.landed)
             self.trace[_TORQUE] = vec
-        self._nn_prev = action.copy()
+        self._nn_prev[:] = action
         return motors
 
     # ---------------------------------------------------------------- missions (AUTO)

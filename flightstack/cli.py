@@ -98,7 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "'signing setup' key); state-changing messages must then be signed")
     s.add_argument("--policy", default=None, metavar="FILE",
                    help="neural policy file (flightstack-policy/1) loaded at start; it runs in shadow until "
-                        "NN_ENABLE=1 (or --controller neural). 'raptor' is reserved for the RAPTOR foundation policy")
+                        "NN_ENABLE=1 (or --controller neural). 'raptor': the RAPTOR foundation policy "
+                        "(pip install -e '.[raptor]')")
     s.add_argument("--policy-span", type=_span, default=None, metavar="FIRST..LAST",
                    help="refuse a policy file whose span is not this one (e.g. attitude..rate)")
     s.add_argument("--controller", choices=("pid", "neural"), default="pid",

@@ -8,6 +8,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from flightstack.frames import quat_to_euler
 from flightstack.mavlink.signing import load_signing_key
@@ -15,15 +16,21 @@ from sitl.demo import HoverDemo
 from sitl.home import DEFAULT_HOME
 from sitl.simulation import SimConfig, Simulation, WindConfig
 
+if TYPE_CHECKING:
+    from flightstack.policy.raptor import RaptorPolicy
 
+
+#: ``--policy raptor``: the RAPTOR foundation policy (flightstack.policy.raptor), not a file
+RAPTOR = "raptor"
 #: the policy ``--controller neural`` flies when no ``--policy`` is given (shipped by the training issue)
 DEFAULT_POLICY_PATH = Path(__file__).resolve().parent.parent / "models" / "policies" / "default.pt"
 
 
 def policy_path_from_args(args: argparse.Namespace) -> Path | None:
-    """The policy file to load, or ValueError with the reason none can be."""
-    if args.policy == "raptor":
-        raise ValueError("--policy raptor: RAPTOR support is not implemented yet")
+    """The policy file to load (None for none, or for ``--policy raptor``), or ValueError with the reason
+    none can be."""
+    if args.policy == RAPTOR:
+        return None
     if args.policy is not None:
         return Path(args.policy)
     if args.controller == "neural":
@@ -34,6 +41,15 @@ def policy_path_from_args(args: argparse.Namespace) -> Path | None:
     return None
 
 
+def raptor_from_args(args: argparse.Namespace) -> RaptorPolicy | None:
+    """The RAPTOR foundation policy for ``--policy raptor`` (RaptorUnavailable, a ValueError, when its
+    package is not installed), else None. Imported here: a SITL without it never loads the package."""
+    if args.policy != RAPTOR:
+        return None
+    from flightstack.policy.raptor import load_raptor
+    return load_raptor()
+
+
 def config_from_args(args: argparse.Namespace) -> SimConfig:
     log_dir = None
     if not args.no_log:
@@ -42,7 +58,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
     return SimConfig(vehicle=args.vehicle, seed=args.seed, home=args.home or DEFAULT_HOME,
                      speedup=args.speedup, duration_s=args.duration, log_dir=log_dir, wind=wind,
                      state_source=args.state, params_path=args.params, policy_path=policy_path_from_args(args),
-                     policy_span=args.policy_span, controller=args.controller)
+                     policy=raptor_from_args(args), policy_span=args.policy_span, controller=args.controller)
 
 
 def status_line(sim: Simulation) -> str:

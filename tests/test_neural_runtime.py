@@ -23,7 +23,7 @@ from flightstack.params import ParamError, default_store
 from flightstack.policy.observations import BUILDERS
 from flightstack.policy.policy_file import load_policy
 from flightstack.vehicle_state import VehicleState
-from mavlink_sitl import Gcs, SitlThread, free_port
+from mavlink_sitl import Gcs, SitlThread
 from policy_fixtures import HeadingFrameCascade, NanAfter, Slow, linear_policy_file
 from scenario import first_index, fly_to_hover, make_sim
 
@@ -87,9 +87,8 @@ def test_shadow_sees_every_observation_and_changes_nothing(policy_file, tmp_path
 
 
 def test_param_set_over_mavlink_swaps_controllers_bumplessly(policy_file, tmp_path):
-    port = free_port()
-    with SitlThread([f"udpout:127.0.0.1:{port}"], speedup=5.0, seed=6, policy_path=policy_file,
-                    log_dir=tmp_path) as sitl, Gcs(f"udpin:127.0.0.1:{port}") as gcs:
+    with Gcs("udpin:127.0.0.1:0") as gcs, SitlThread([f"udpout:127.0.0.1:{gcs.port}"], speedup=5.0, seed=6,
+                                                     policy_path=policy_file, log_dir=tmp_path) as sitl:
         gcs.wait_heartbeat()
         assert gcs.recv("SYS_STATUS", 30, lambda s: s.onboard_control_sensors_health & m.MAV_SYS_STATUS_PREARM_CHECK)
         assert gcs.set_mode("GUIDED").result == m.MAV_RESULT_ACCEPTED
@@ -292,11 +291,10 @@ def test_bad_policy_files_stop_the_sitl_at_start(policy_file, tmp_path):
         (["--policy", str(truncated)], "truncated or corrupt"),
         (["--policy", str(plane)], "made for vehicle 'plane', this vehicle is 'quad'"),
         (["--policy", str(policy_file), "--policy-span", "rate..rate"], "span is attitude..rate, expected rate..rate"),
-        (["--policy", "raptor"], "RAPTOR support is not implemented yet"),
         (["--controller", "neural"], "none is shipped yet"),
     ]
     procs = [subprocess.Popen([sys.executable, "-m", "flightstack.cli", "sitl", "--no-log", "--speedup", "0",
-                               "--duration", "1", "--mavlink", f"udpout:127.0.0.1:{free_port()}", *args],
+                               "--duration", "1", "--mavlink", "udpin:127.0.0.1:0", *args],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for args, _ in cases]
     for proc, (args, why) in zip(procs, cases):
         _, err = proc.communicate(timeout=120)

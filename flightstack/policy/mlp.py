@@ -6,12 +6,16 @@ observation normalisation and action scaling, so that ``PolicyNet(obs) → physi
 policy in one module, the same one the runtime flies and the exporter traces:
 
     action = offset + scale * out_act(Linear(...act(Linear((obs - obs_mean) / obs_std))...))
+
+``NumpyPolicyNet`` runs that same forward pass in float32 numpy on views of the module's weights: the
+flight loop's inference path (:meth:`flightstack.policy.policy.Policy.act`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -71,3 +75,73 @@ class PolicyNet(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.offset + self.scale * self.net((obs - self.obs_mean) / self.obs_std)
+
+
+class NumpyPolicyNet:
+    """:class:`PolicyNet`'s forward pass in float32 numpy: the flight loop's inference, one observation a call.
+
+    The torch module stays the source of truth (it is what is saved, trained and exported); this runs the
+    very same float32 arithmetic on views of its parameters and buffers (no copy: an in-place change of
+    the weights — an optimiser step, ``load_state_dict`` — is seen at once; a change of their dtype or
+    device is not, so :meth:`mirror` again after one). Written by hand because no library runs a network
+    this small for one sample without a large per-call overhead: torch eager dispatches ~6 µs per
+    Linear / activation (a 64-64 policy: ~45 µs a call in a tight loop, ~80–100 µs inside the flight loop,
+    where its long code path runs cache-cold), ONNX Runtime ~8 µs a call (and is an optional
+    dependency); this dozen numpy operations takes ~6 µs, ~11 µs in the loop (``bench/bench_policy.py``).
+    Preallocated output buffers measured no faster (6.0 vs 6.1 µs), so each call allocates and one
+    object may serve several threads.
+
+    Equal to torch within 1e-6 (rtol and atol; tests/test_policy_speed.py): both round the observation to
+    float32 and compute in float32; only the summation order inside a matrix-vector product and where
+    the bias is added may differ, a few float32 ulps.
+    """
+
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, Callable[[np.ndarray], np.ndarray] | None]],
+                 obs_mean: np.ndarray, obs_std: np.ndarray, scale: np.ndarray, offset: np.ndarray):
+        self.layers = layers              # (weightᵀ, bias, activation or None) per Linear
+        self.obs_mean, self.obs_std, self.scale, self.offset = obs_mean, obs_std, scale, offset
+
+    @classmethod
+    def mirror(cls, module: nn.Module | None) -> "NumpyPolicyNet | None":
+        """The numpy twin of a :class:`PolicyNet` around an :class:`Mlp` (float32, CPU); None for any
+        other module, which then runs in torch."""
+        if not isinstance(module, PolicyNet) or not isinstance(module.net, Mlp):
+            return None
+        tensors = [module.obs_mean, module.obs_std, module.scale, module.offset, *module.net.parameters()]
+        if any(t.dtype != torch.float32 or t.device.type != "cpu" for t in tensors):
+            return None
+        layers: list = []
+        for m in module.net.layers:
+            if isinstance(m, nn.Linear):
+                layers.append((_view(m.weight).T, _view(m.bias), None))
+            elif type(m) in _NUMPY_ACTIVATIONS and layers and layers[-1][2] is None:
+                layers[-1] = (*layers[-1][:2], _NUMPY_ACTIVATIONS[type(m)](m))
+            else:
+                return None
+        return cls(layers, *(_view(t) for t in (module.obs_mean, module.obs_std, module.scale, module.offset)))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Physical action (float64) for one raw observation (or a batch of them, one per row)."""
+        x = (np.asarray(obs, dtype=np.float32) - self.obs_mean) / self.obs_std
+        for weight_t, bias, activation in self.layers:
+            x = x @ weight_t + bias
+            if activation is not None:
+                x = activation(x)
+        return (self.offset + self.scale * x).astype(np.float64)
+
+
+def _view(t: torch.Tensor) -> np.ndarray:
+    return t.detach().numpy()
+
+
+def _elu(m: nn.ELU) -> Callable[[np.ndarray], np.ndarray]:
+    alpha = np.float32(m.alpha)
+    return lambda x: np.where(x > 0, x, alpha * np.expm1(np.minimum(x, np.float32(0))))
+
+
+#: numpy functions for the activations of :data:`ACTIVATIONS`, each made from its torch module
+_NUMPY_ACTIVATIONS: dict[type[nn.Module], Callable[[nn.Module], Callable[[np.ndarray], np.ndarray]]] = {
+    nn.Tanh: lambda m: np.tanh,
+    nn.ReLU: lambda m: lambda x: np.maximum(x, np.float32(0)),
+    nn.ELU: _elu,
+}

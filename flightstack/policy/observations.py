@@ -28,7 +28,21 @@ builder            first slot   features (then ``prev_<action name>`` × 4)     
 ``position_v1``    position     rotation matrix heading←body (9), position error (heading frame,   22
                                 m), velocity error w.r.t. the feed-forward (heading frame, m/s),
                                 body rate (Hwangbo et al. 2017; PX4 mc_nn_control)
+``raptor_v1``      position     RAPTOR's own layout, in its FLU axes: position relative to the     22
+                                setpoint (m), rotation matrix world←body (9), velocity relative
+                                to the feed-forward (m/s), body rate (rad/s)
 =================  ===========  ================================================================  ====
+
+``raptor_v1`` (:mod:`flightstack.policy.raptor`) breaks two of these conventions on purpose, as it is the
+observation the RAPTOR foundation policy was trained on (l2f's ``Position``, ``OrientationRotationMatrix``,
+``LinearVelocity``, ``AngularVelocity``, ``ActionHistory(1)``): position and velocity are estimate −
+setpoint (the vehicle relative to its target, which RAPTOR knows as the origin), and the axes are FLU
+(x forward, y left, z up). The Hummingbird is a plus frame and RAPTOR flies an X frame, so the body it
+sees is FRD yawed by :data:`RAPTOR_BODY_YAW_RAD` (−45°, its nose between rotors 0 and 3): rotors 0, 1, 2,
+3 (front, right, back, left) then sit front-right, back-right, back-left, front-left, RAPTOR's motor
+order. Its world is that presented body's heading frame at the setpoint heading, turned to FLU (x along
+the presented nose, y to its left, z up), so that "level, on the setpoint heading" is its identity
+attitude and it holds the heading the mode asks for.
 """
 
 from __future__ import annotations
@@ -110,6 +124,21 @@ def position_features(state: VehicleState, sp: PositionSetpoint) -> np.ndarray:
     return np.concatenate((att.ravel(), to_heading @ pos_err, to_heading @ vel_err, state.rate_frd_radps))
 
 
+#: yaw of the body RAPTOR sees relative to FRD (about down): the plus frame presented as an X frame
+RAPTOR_BODY_YAW_RAD = -math.pi / 4
+_FLU = np.diag([1.0, -1.0, -1.0])      # FRD ↔ FLU, and NED-like ↔ (x, y, z up): its own inverse
+_RAPTOR_BODY = heading_matrix(RAPTOR_BODY_YAW_RAD)          # presented body → FRD
+
+
+def raptor_features(state: VehicleState, sp: PositionSetpoint) -> np.ndarray:
+    to_world = _FLU @ heading_matrix(sp.yaw_rad + RAPTOR_BODY_YAW_RAD).T      # NED → RAPTOR's world (FLU)
+    att = to_world @ quat_to_dcm(state.quat) @ _RAPTOR_BODY @ _FLU
+    pos = to_world @ np.nan_to_num(state.pos_ned_m - sp.pos_ned_m, nan=0.0)
+    vel = to_world @ np.nan_to_num(state.vel_ned_mps - sp.vel_ff_ned_mps, nan=0.0)
+    rate = _FLU @ _RAPTOR_BODY.T @ state.rate_frd_radps
+    return np.concatenate((pos, att.ravel(), vel, rate))
+
+
 BUILDERS: dict[str, ObservationBuilder] = {b.name: b for b in (
     ObservationBuilder("rate_v1", "rate", RateSetpoint,
                        (*_axes("rate_err", "radps"), *_RATE, "thrust_sp"), rate_features),
@@ -119,7 +148,10 @@ BUILDERS: dict[str, ObservationBuilder] = {b.name: b for b in (
                        (*_MATRIX, *_axes("vel_err", "mps"), *_RATE), velocity_features),
     ObservationBuilder("position_v1", "position", PositionSetpoint,
                        (*_MATRIX, *_axes("pos_err", "m"), *_axes("vel_err", "mps"), *_RATE), position_features),
+    ObservationBuilder("raptor_v1", "position", PositionSetpoint,
+                       (*_axes("pos_rel_flu", "m"), *_MATRIX, *_axes("vel_rel_flu", "mps"),
+                        *_axes("rate_flu", "radps")), raptor_features),
 )}
 
 #: the builder a new policy of each first slot uses unless its card names another
-DEFAULT_BUILDER = {b.first_slot: b.name for b in BUILDERS.values()}
+DEFAULT_BUILDER = {"rate": "rate_v1", "attitude": "attitude_v1", "velocity": "velocity_v1", "position": "position_v1"}

@@ -10,11 +10,15 @@ calls them in the step itself, and on a reason flies that same step on PID (:mod
   beyond ``NN_MAX_POS_ERR``, or an invalid estimate;
 * **timing**: inference wall time (``time.perf_counter``) above ``NN_TIME_BUDGET`` × the policy period on
   :data:`OVERRUNS_TO_TRIP` calls in a row. One late call is not enough: on a loaded machine the OS
-  preempts a 45 µs inference for over 5 ms about once in 300 calls (measured on the 2-core test machine),
+  preempts a 10–50 µs inference for over 5 ms about once in 300 calls (measured on the 2-core test machine),
   while a policy that is really too slow is late every time.
 
 The attitude error is measured against the attitude setpoint of the cascade when there is one (spans
 starting at the attitude or rate loop), otherwise against level flight at the setpoint heading.
+
+The checks run every control step a policy flies, so they work on Python floats, not numpy: a numpy call
+on three or four values costs 1–3 µs (``np.linalg.norm`` 3 µs, ``math.hypot`` 0.1 µs), and the state
+check alone took 10 µs a step.
 """
 
 from __future__ import annotations
@@ -34,8 +38,8 @@ OVERRUNS_TO_TRIP = 3
 
 @dataclass(frozen=True, slots=True)
 class ActionLimits:
-    low: np.ndarray
-    high: np.ndarray
+    low: tuple[float, ...]
+    high: tuple[float, ...]
     thrust_max: float                     # collective thrust ceiling (fraction of total maximum thrust)
 
 
@@ -50,14 +54,14 @@ def action_limits(params: ParamStore, span: Span, hover_thrust: float) -> Action
     p = params
     t_max = thrust_ceiling(p, hover_thrust)
     if span.output == "torque_thrust":
-        acc = np.array([p["ATC_ACC_RP_MAX"], p["ATC_ACC_RP_MAX"], p["ATC_ACC_Y_MAX"]])
-        torque = acc * np.array([p["FRAME_IXX"], p["FRAME_IYY"], p["FRAME_IZZ"]])
-        return ActionLimits(np.append(-torque, 0.0), np.append(torque, t_max), t_max)
-    if span.output == "rate_setpoint":
-        rp, y = math.radians(p["ATC_RATE_RP_MAX"]), math.radians(p["ATC_RATE_Y_MAX"])
-        rate = np.array([rp, rp, y])
-        return ActionLimits(np.append(-rate, 0.0), np.append(rate, t_max), t_max)
-    return ActionLimits(np.zeros(4), np.ones(4), t_max)
+        rp = p["ATC_ACC_RP_MAX"]
+        high = (rp * p["FRAME_IXX"], rp * p["FRAME_IYY"], p["ATC_ACC_Y_MAX"] * p["FRAME_IZZ"])
+    elif span.output == "rate_setpoint":
+        rp = math.radians(p["ATC_RATE_RP_MAX"])
+        high = (rp, rp, math.radians(p["ATC_RATE_Y_MAX"]))
+    else:
+        return ActionLimits((0.0,) * 4, (1.0,) * 4, t_max)
+    return ActionLimits((-high[0], -high[1], -high[2], 0.0), (*high, t_max), t_max)
 
 
 def collective_thrust(span: Span, action: np.ndarray) -> float:
@@ -68,13 +72,12 @@ def collective_thrust(span: Span, action: np.ndarray) -> float:
 
 
 def check_action(span: Span, action: np.ndarray, limits: ActionLimits) -> str | None:
-    if not np.all(np.isfinite(action)):
+    values = action.tolist()
+    if not all(map(math.isfinite, values)):
         return "output not finite"
-    outside = np.flatnonzero((action < limits.low) | (action > limits.high))
-    if outside.size:
-        i = outside[0]
-        return (f"output {span.action_names[i]}={action[i]:.3g} outside "
-                f"[{limits.low[i]:.3g}, {limits.high[i]:.3g}]")
+    for i, (v, low, high) in enumerate(zip(values, limits.low, limits.high)):
+        if v < low or v > high:
+            return f"output {span.action_names[i]}={v:.3g} outside [{low:.3g}, {high:.3g}]"
     thrust = collective_thrust(span, action)
     if thrust > limits.thrust_max:
         return f"collective thrust {thrust:.2f} above {limits.thrust_max:.2f}"
@@ -88,7 +91,7 @@ def level_attitude_error_rad(quat: np.ndarray, yaw_rad: float) -> float:
 
 
 def attitude_error_angle_rad(quat: np.ndarray, quat_sp: np.ndarray) -> float:
-    return float(np.linalg.norm(attitude_error_rotvec(quat, quat_sp)))
+    return math.hypot(*attitude_error_rotvec(quat, quat_sp))
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,11 +113,11 @@ def check_state(valid: bool, att_err_rad: float, rate_radps: np.ndarray, pos_err
         return "state estimate invalid"
     if att_err_rad > limits.max_att_err_rad:
         return f"attitude error {math.degrees(att_err_rad):.0f} deg > {math.degrees(limits.max_att_err_rad):.0f}"
-    rate = float(np.linalg.norm(rate_radps))
+    rate = math.hypot(*rate_radps.tolist())
     if rate > limits.max_rate_radps:
         return f"body rate {math.degrees(rate):.0f} deg/s > {math.degrees(limits.max_rate_radps):.0f}"
     if pos_err_ned_m is not None:
-        err = float(np.linalg.norm(np.nan_to_num(pos_err_ned_m, nan=0.0)))
+        err = math.hypot(*(0.0 if math.isnan(e) else e for e in pos_err_ned_m.tolist()))
         if err > limits.max_pos_err_m:
             return f"position error {err:.1f} m > {limits.max_pos_err_m:.1f}"
     return None
