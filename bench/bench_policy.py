@@ -11,7 +11,11 @@ Prints one table per section from one run on this machine; goals from issue 9: �
   Python, and timed inside C over a loop (the cost on a flight controller's CPU, less its clock) — and
   the runtime's in-loop path (``Policy.act``: the network's float32 numpy twin, ``NumpyPolicyNet``).
   ``timeit`` best-of-``--repeat`` over ``--number`` calls, torch and onnxruntime on one thread.
-* ``RAPTOR``: ``RaptorPolicy.act`` (the package's numpy GRU), when ``foundation-policy`` is installed.
+* ``RAPTOR`` (when ``foundation-policy`` is installed): the package's own numpy ``evaluate_step`` with the
+  action map around it (``RaptorPolicy.act_reference``), the torch twin eager (``act_torch``), its
+  TorchScript, ONNX and C99 exports with the hidden state as input and output (C: through ctypes and
+  timed in C, as for the MLP), and the in-loop path
+  ``RaptorPolicy.act`` (the float32 numpy twin, :class:`~flightstack.policy.raptor_net.NumpyRaptorNet`).
 * ``whole stack``: the SITL (MuJoCo, sensors, EKF, autopilot; no MAVLink, no log) at speedup 0, a
   ``--hover-s`` GUIDED hover at 10 m on one seed, wall time of ``Simulation.run_for``: PID alone; a 64-64
   tanh ``attitude..rate`` policy in shadow; the same policy flying (engaged 1 s before the timing), with
@@ -52,7 +56,7 @@ from scenario import fly_to_hover, make_sim  # noqa: E402  (the tests' SITL help
 from flightstack.params import default_store  # noqa: E402
 from flightstack.policy import Policy, load_policy, save_policy  # noqa: E402
 from flightstack.policy.export_c import c_identifier, export_c  # noqa: E402
-from flightstack.policy.export_onnx import INPUT, OUTPUT, export_onnx  # noqa: E402
+from flightstack.policy.export_onnx import HIDDEN_INPUT, HIDDEN_OUTPUT, INPUT, OUTPUT, export_onnx  # noqa: E402
 from flightstack.policy.export_torchscript import export_torchscript  # noqa: E402
 from flightstack.policy.mlp import Mlp  # noqa: E402
 from flightstack.policy.observations import BUILDERS  # noqa: E402
@@ -68,7 +72,7 @@ C_TIMER = """
 #include <time.h>
 #include "{header}"
 
-double bench_policy_ns(long n, float *obs)
+double bench_policy_ns(long n, float *obs{state_param})
 {{
     float action[{macro}_ACTION_SIZE];
     volatile float sink = 0.0f;
@@ -76,7 +80,7 @@ double bench_policy_ns(long n, float *obs)
     clock_gettime(CLOCK_MONOTONIC, &t0);
     for (long k = 0; k < n; ++k) {{
         obs[0] += 1e-7f;
-        {name}_policy(obs, action);
+        {name}_policy(obs, {state_arg}action);
         sink += action[0];
     }}
     clock_gettime(CLOCK_MONOTONIC, &t1);
@@ -136,16 +140,7 @@ def mlp_inference_rows(repeat: int, number: int) -> list[Row]:
         rows.append(Row("ONNX Runtime", best_us(lambda: session.run([OUTPUT], {INPUT: batch}), repeat, number),
                         GOAL_PYTHON_US))
 
-        header, source = export_c(card, net, folder / "policy")
-        name = c_identifier(card["name"])
-        (folder / "timer.c").write_text(C_TIMER.format(header=header.name, macro=name.upper(), name=name))
-        cc = shutil.which("cc") or shutil.which("gcc")
-        if cc is None:
-            raise SystemExit("bench_policy: no C compiler (cc or gcc) on PATH")
-        lib = folder / "libpolicy.so"
-        subprocess.run([cc, "-std=c99", "-O2", "-shared", "-fPIC", "-o", str(lib), str(source),
-                        str(folder / "timer.c"), "-lm"], check=True)
-        c_lib = ctypes.CDLL(str(lib))
+        c_lib, name = _compile_c(card, net, folder)
         f32p = ctypes.POINTER(ctypes.c_float)
         fn = getattr(c_lib, f"{name}_policy")
         fn.argtypes, fn.restype = [f32p, f32p], None
@@ -163,6 +158,23 @@ def mlp_inference_rows(repeat: int, number: int) -> list[Row]:
     return rows
 
 
+def _compile_c(card: dict, net: torch.nn.Module, folder: Path, recurrent: bool = False
+               ) -> tuple[ctypes.CDLL, str]:
+    """The policy's C99 export and :data:`C_TIMER` (for a recurrent export, the hidden state ``h``
+    carried from call to call) compiled with ``cc -O3`` into one shared library, and the policy's C name."""
+    header, source = export_c(card, net, folder / "policy")
+    name = c_identifier(card["name"])
+    state = {"state_param": ", float *h", "state_arg": "h, "} if recurrent else {"state_param": "", "state_arg": ""}
+    (folder / "timer.c").write_text(C_TIMER.format(header=header.name, macro=name.upper(), name=name, **state))
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise SystemExit("bench_policy: no C compiler (cc or gcc) on PATH")
+    lib = folder / "libpolicy.so"
+    subprocess.run([cc, "-std=c99", "-O3", "-shared", "-fPIC", "-o", str(lib), str(source),
+                    str(folder / "timer.c"), "-lm"], check=True)
+    return ctypes.CDLL(str(lib)), name
+
+
 def _load_raptor() -> tuple[Policy | None, str]:
     """RAPTOR, or None and why not (its module or the ``foundation-policy`` package missing)."""
     try:
@@ -175,11 +187,57 @@ def _load_raptor() -> tuple[Policy | None, str]:
 def raptor_rows(repeat: int, number: int) -> list[Row]:
     policy, why = _load_raptor()
     if policy is None:
-        return [Row("RAPTOR (RaptorPolicy.act)", None, note=why)]
+        return [Row("in-loop path (RaptorPolicy.act)", None, note=why)]
     obs = np.zeros(policy.obs_size)
-    obs[-4:] = 0.5                                            # hovering: level, on target, motors at half
+    obs[3:12] = np.eye(3).reshape(-1)                         # hovering: level, on target, motors at half
+    obs[-4:] = 0.5
+    obs32 = obs.astype(np.float32)
     policy.reset()
-    return [Row("RAPTOR (RaptorPolicy.act)", best_us(lambda: policy.act(obs), repeat, number), GOAL_PYTHON_US)]
+    rows = [Row("package evaluate_step (reference)", best_us(lambda: policy.act_reference(obs), repeat, number),
+                GOAL_PYTHON_US),
+            Row("torch eager (act_torch)", best_us(lambda: policy.act_torch(obs), repeat, number),
+                GOAL_PYTHON_US)]
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        card, net = policy.card, policy.torch_net
+        export_torchscript(card, net, folder / "raptor.torchscript")
+        scripted = torch.jit.load(str(folder / "raptor.torchscript"))
+        obs_t, h_t = torch.from_numpy(obs32)[None], net.h0[None].clone()
+
+        def torchscript_call():
+            with torch.inference_mode():
+                action, _ = scripted(obs_t, h_t)
+                return action.numpy()
+        rows.append(Row("TorchScript (obs, h → action, h')", best_us(torchscript_call, repeat, number),
+                        GOAL_PYTHON_US))
+
+        export_onnx(card, net, folder / "raptor.onnx")
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = options.inter_op_num_threads = 1
+        session = onnxruntime.InferenceSession(str(folder / "raptor.onnx"), options,
+                                               providers=["CPUExecutionProvider"])
+        feed = {INPUT: obs32[None], HIDDEN_INPUT: net.h0.numpy()[None]}
+        rows.append(Row("ONNX Runtime (obs, h → action, h')",
+                        best_us(lambda: session.run([OUTPUT, HIDDEN_OUTPUT], feed), repeat, number), GOAL_PYTHON_US))
+
+        c_lib, name = _compile_c(card, net, folder, recurrent=True)
+        f32p = ctypes.POINTER(ctypes.c_float)
+        fn, reset = getattr(c_lib, f"{name}_policy"), getattr(c_lib, f"{name}_reset")
+        fn.argtypes, fn.restype, reset.argtypes, reset.restype = [f32p, f32p, f32p], None, [f32p], None
+        h, action = np.zeros(net.hidden_size, dtype=np.float32), np.zeros(4, dtype=np.float32)
+        obs_p, h_p, action_p = obs32.ctypes.data_as(f32p), h.ctypes.data_as(f32p), action.ctypes.data_as(f32p)
+        reset(h_p)
+        rows.append(Row("C99 export via ctypes", best_us(lambda: fn(obs_p, h_p, action_p), repeat, number)))
+        timer = c_lib.bench_policy_ns
+        timer.argtypes, timer.restype = [ctypes.c_long, f32p, f32p], ctypes.c_double
+        loop_obs = obs32.copy()
+        reset(h_p)
+        in_c_ns = min(timer(number * 10, loop_obs.ctypes.data_as(f32p), h_p) for _ in range(repeat))
+        rows.append(Row("C99 export, timed in C", in_c_ns / 1e3, GOAL_C_US))
+    policy.reset()
+    rows.append(Row("in-loop path (RaptorPolicy.act)", best_us(lambda: policy.act(obs), repeat, number),
+                    GOAL_PYTHON_US))
+    return rows
 
 
 def p_cascade_mlp(eps: float = 0.01, seed: int = 0) -> Policy:

@@ -108,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--demo", action="store_true",
                    help="fly a scripted takeoff to 10 m, hover and land, printing the state once a second")
     e = sub.add_parser("export", help="export a policy file for hardware: TorchScript, ONNX or C99 source")
-    e.add_argument("policy", metavar="POLICY", help="policy file (.pt, flightstack-policy/1)")
+    e.add_argument("policy", metavar="POLICY", help="policy file (.pt, flightstack-policy/1), or raptor for the RAPTOR foundation policy")
     e.add_argument("--to", required=True, choices=EXPORT_TARGETS, help="target format")
     e.add_argument("out", metavar="OUT", help="output file; for c the stem of OUT.h and OUT.c")
     return parser

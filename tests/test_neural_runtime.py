@@ -1,9 +1,10 @@
 """The neural-policy runtime in the full SITL (MuJoCo, sensors, EKF): shadow, engage and disengage in flight
 (over MAVLink too), the safety monitor's fallback within the faulty step, refusals, modes and failsafes.
 
-The policy flown here is built in the test (tests/policy_fixtures.py): a one-layer network whose weights
-are the PID's proportional gains (attitude..rate span, τ = I·k_rate·(k_att·e − ω), thrust passed through),
-saved and loaded as a real policy file; the faulty fixtures wrap it."""
+The policies flown here are built in the test (tests/policy_fixtures.py), saved and loaded as real policy
+files: a one-layer network whose weights are the PID's proportional gains (attitude..rate span,
+τ = I·k_rate·(k_att·e − ω), thrust passed through), which the faulty fixtures wrap; and, for the swap over
+MAVLink, a 16-unit network trained here by behaviour cloning of the PID on a flight recorded here."""
 
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ from flightstack.policy.observations import BUILDERS
 from flightstack.policy.policy_file import load_policy
 from flightstack.vehicle_state import VehicleState
 from mavlink_sitl import Gcs, SitlThread
-from policy_fixtures import HeadingFrameCascade, NanAfter, Slow, linear_policy_file
+from policy_fixtures import (HeadingFrameCascade, NanAfter, Slow, clone_pid_policy_file, linear_policy_file,
+                             pid_demonstrations, record_pid_flight)
 from scenario import first_index, fly_to_hover, make_sim
 
 SPAN = "attitude..rate"
@@ -34,6 +36,16 @@ STEPS_PER_S = 400
 @pytest.fixture(scope="module")
 def policy_file(tmp_path_factory):
     return linear_policy_file(tmp_path_factory.mktemp("policy") / "p_cascade.pt", default_store(), SPAN)
+
+
+@pytest.fixture(scope="module")
+def cloned_policy(policy_file, tmp_path_factory):
+    """(policy file, fit) of the PID cloned on a 20 s flight with ``policy_file`` in shadow (seed 21)."""
+    folder = tmp_path_factory.mktemp("cloning")
+    record_pid_flight(folder / "log", policy_file, seed=21)
+    obs, command = pid_demonstrations(folder / "log")
+    path = folder / "bc_pid.pt"
+    return path, clone_pid_policy_file(path, obs, command)
 
 
 def _texts(ap) -> list[str]:
@@ -86,9 +98,20 @@ def test_shadow_sees_every_observation_and_changes_nothing(policy_file, tmp_path
     assert np.max(np.abs(act[called[-400:], :3] - torque[called[-400:]])) < 0.02
 
 
-def test_param_set_over_mavlink_swaps_controllers_bumplessly(policy_file, tmp_path):
+def test_behaviour_cloning_learns_the_pids_command(cloned_policy):
+    _, fit = cloned_policy
+    assert fit.samples > 1500                                    # ≥ 15 s of 100 Hz calls in the air
+    assert fit.seconds < 5.0
+    assert fit.train_mse < fit.initial_mse / 50                  # normalised: 1.0 is predicting the mean
+    assert np.all(fit.held_out_mse < 0.05), fit.held_out_mse     # the end of the flight, not fitted
+    card = load_policy(cloned_policy[0], "quad", SPAN).card
+    assert card["provenance"]["method"] == "behaviour cloning of the PID" and card["architecture"]["hidden"] == [16]
+
+
+def test_param_set_over_mavlink_swaps_controllers_bumplessly(cloned_policy, tmp_path):
+    """The policy trained above flies a GUIDED hover when a ground station sets NN_ENABLE 1, PID again at 0."""
     with Gcs("udpin:127.0.0.1:0") as gcs, SitlThread([f"udpout:127.0.0.1:{gcs.port}"], speedup=5.0, seed=6,
-                                                     policy_path=policy_file, log_dir=tmp_path) as sitl:
+                                                     policy_path=cloned_policy[0], log_dir=tmp_path) as sitl:
         gcs.wait_heartbeat()
         assert gcs.recv("SYS_STATUS", 30, lambda s: s.onboard_control_sensors_health & m.MAV_SYS_STATUS_PREARM_CHECK)
         assert gcs.set_mode("GUIDED").result == m.MAV_RESULT_ACCEPTED
@@ -107,7 +130,7 @@ def test_param_set_over_mavlink_swaps_controllers_bumplessly(policy_file, tmp_pa
             return gcs.recv("STATUSTEXT", 5, lambda s: fragment in s.text)
 
         assert param_set("NN_ENABLE", 1).param_value == 1
-        assert statustext("Controller: neural p_cascade") is not None
+        assert statustext("Controller: neural bc_pid") is not None
         assert gcs.recv("NAMED_VALUE_INT", 5, lambda v: v.name == "NN_ACTIVE" and v.value == 1)
         assert sitl.ap.controller == "neural"
         start = sitl.sim.time_s
@@ -129,8 +152,14 @@ def test_param_set_over_mavlink_swaps_controllers_bumplessly(policy_file, tmp_pa
     assert released - engaged > 4.5 * STEPS_PER_S
     called = log.column("nn_called")[engaged:released] == 1
     assert abs(called.sum() - (released - engaged) / 4) <= 1                      # the policy ran at 100 Hz
+    # its action is what flew: the logged torque is the policy's, not the PID's
+    flown = slice(engaged, released)
+    np.testing.assert_array_equal(_vec(log, "out_torque", "xyz", "nm")[flown],
+                                  np.column_stack([log.column(f"nn_act_{i}") for i in range(3)])[flown])
     for row in (engaged, released):
         assert _altitude_transient_m(log, row) <= 0.2, row
+    truth = _vec(log, "truth_pos", "ned", "m")
+    assert np.max(np.linalg.norm(truth[engaged:released] - truth[engaged], axis=1)) < 0.5   # it held the hover
 
 
 def _pid_motors_after_reset(log, row: int) -> np.ndarray:

@@ -23,6 +23,7 @@ import torch
 
 from flightstack.logs.flight_log import read_flight_log
 from flightstack.policy import load_policy, save_policy
+from flightstack.policy.export import RAPTOR
 from flightstack.policy.export_c import c_float, c_identifier, export_c
 from flightstack.policy.export_check import (TOLERANCE, ExportMismatch, check_agrees, random_observations,
                                              torch_actions)
@@ -189,3 +190,150 @@ def test_bad_policy_files_and_targets_exit_2(policy_path, tmp_path):
     unknown = export(policy_path, "tflite", tmp_path / "x")
     assert unknown.returncode == 2 and "invalid choice: 'tflite'" in unknown.stderr
     assert not list(tmp_path.glob("x*"))
+
+
+# --- RAPTOR (a GRU): the hidden state is an input and an output of every export ---------------------------
+
+@pytest.fixture(scope="module")
+def raptor():
+    from flightstack.policy.raptor import load_raptor
+    return load_raptor()
+
+
+@pytest.fixture(scope="module")
+def raptor_flight_obs(tmp_path_factory) -> np.ndarray:
+    """1,000 consecutive raptor_v1 observations from a SITL flight log: RAPTOR in shadow through a GUIDED
+    hover at 10 m and a 3 m move north-east on PID, engaged (NN_ENABLE 1) halfway, so the previous-action
+    inputs are PID's commands first, then RAPTOR's own."""
+    from flightstack.policy.raptor import load_raptor
+
+    log_dir = tmp_path_factory.mktemp("raptor_flight")
+    with make_sim(seed=4, policy=load_raptor(), log_dir=log_dir) as sim:
+        fly_to_hover(sim, settle_s=1.0)
+        assert sim.goto(3.0, 3.0, sim.autopilot.home_ned_m[2] - 10.0).ok
+        sim.run_for(N_OBS / 2 / POLICY_RATE_HZ)
+        sim.params.set("NN_ENABLE", 1, persist=False)
+        sim.run_for(N_OBS / 2 / POLICY_RATE_HZ + 0.1)
+        assert sim.autopilot.controller == "neural"
+    table = read_flight_log(log_dir).table
+    ran = np.asarray(table.column("nn_called")) == 1
+    obs = np.column_stack([np.asarray(table.column(f"nn_obs_{i}"))[ran] for i in range(22)])[-N_OBS:]
+    assert obs.shape == (N_OBS, 22) and np.isfinite(obs).all()
+    assert np.ptp(obs[:, 12:15], axis=0).max() > 0.5 and np.ptp(obs[:, 18:], axis=0).min() > 0.1   # it moves
+    return obs
+
+
+def raptor_reference(raptor, obs: np.ndarray) -> np.ndarray:
+    """The package's evaluate_step over ``obs`` as one flight from the initial hidden state."""
+    raptor.reset()
+    return np.array([raptor.act_reference(o) for o in obs])
+
+
+def assert_raptor_close(got: np.ndarray, raptor, obs: np.ndarray, what: str) -> None:
+    want = raptor_reference(raptor, obs)
+    assert got.shape == want.shape == (len(obs), 4)
+    err = np.abs(got.astype(np.float64) - want).max()
+    print(f"RAPTOR {what}: max |Δaction| {err:.3g} over a {len(obs)}-step recorded flight")
+    assert err <= TOLERANCE, f"RAPTOR {what}: max |Δaction| {err:.3g} > {TOLERANCE:g}"
+
+
+def raptor_example(raptor) -> tuple[np.ndarray, np.ndarray]:
+    """The checkpoint's example, [500, 2, 22] observations in motor commands, and its [500, 2, 4] actions."""
+    import h5py
+
+    with h5py.File(raptor.path, "r") as f:
+        obs, act = f["example"]["input"][()], f["example"]["output"][()]
+    obs[..., 18:] = (obs[..., 18:] + 1.0) / 2.0
+    return obs, 0.5 + 0.5 * np.clip(act, -1.0, 1.0)
+
+
+def run_sequence(step, obs: np.ndarray, h0: np.ndarray) -> np.ndarray:
+    """``step(obs [b, 22], h [b, H]) → (action, h')`` over the leading axis of ``obs`` [T, b, 22]."""
+    h = np.repeat(np.asarray(h0, np.float32)[None], obs.shape[1], axis=0)
+    out = []
+    for o in obs.astype(np.float32):
+        action, h = step(o, h)
+        out.append(np.asarray(action))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("target", ["torchscript", "onnx"])
+def test_raptor_torchscript_and_onnx_exports_match_the_package(target, raptor, raptor_flight_obs, tmp_path):
+    """`flightstack export raptor --to torchscript|onnx`: (obs, h) → (action, h'), equal to the package's
+    evaluate_step to 1e-5 over the recorded flight and over both sequences of the checkpoint's example
+    run as one batch of two, the hidden state carried by the caller from the exported initial state."""
+    out = tmp_path / f"raptor.{target}"
+    done = export(RAPTOR, target, out)
+    assert done.returncode == 0, done.stderr
+    assert "agrees with torch" in done.stdout
+    if target == "torchscript":
+        extra = {"card.json": ""}
+        module = torch.jit.load(str(out), _extra_files=extra)
+        h0 = module.h0.numpy()
+
+        def step(o, h):
+            with torch.inference_mode():
+                action, h_next = module(torch.from_numpy(o), torch.from_numpy(h))
+            return action.numpy(), h_next.numpy()
+        card = json.loads(extra["card.json"])
+    else:
+        model = onnx.load(str(out))
+        onnx.checker.check_model(model, full_check=True)
+        meta = {p.key: p.value for p in model.metadata_props}
+        card, h0 = json.loads(meta["card.json"]), np.array(json.loads(meta["h0.json"]), np.float32)
+        session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+
+        def step(o, h):
+            return session.run(["action", "h_next"], {"obs": o, "h": h})
+    assert card == raptor.card
+    np.testing.assert_array_equal(h0, raptor.model.layers[1].initial_hidden_state)
+    got = run_sequence(step, raptor_flight_obs[:, None, :], h0)[:, 0]
+    assert_raptor_close(got, raptor, raptor_flight_obs, target)
+    obs, want = raptor_example(raptor)
+    np.testing.assert_allclose(run_sequence(step, obs, h0), want, atol=TOLERANCE, rtol=0)
+
+
+def test_raptor_c_export_compiles_and_matches_the_package(raptor, raptor_flight_obs, tmp_path):
+    """`flightstack export raptor --to c`: C99 that compiles warning-free; raptor_reset + raptor_policy
+    (the hidden state in a caller-owned float[16]) equal the package's evaluate_step to 1e-5 over the
+    1,000-step recorded flight, and again after raptor_reset."""
+    stem = tmp_path / "raptor"
+    done = export(RAPTOR, "c", stem)
+    assert done.returncode == 0, done.stderr
+    header = (tmp_path / "raptor.h").read_text()
+    assert "void raptor_policy(const float obs[RAPTOR_OBS_SIZE], float h[RAPTOR_HIDDEN_SIZE]," in header
+    assert "#define RAPTOR_HIDDEN_SIZE 16" in header
+    lib_path = tmp_path / "libraptor.so"
+    compile_shared(tmp_path / "raptor.c", lib_path)
+    lib = ctypes.CDLL(str(lib_path))
+    f32p = ctypes.POINTER(ctypes.c_float)
+    lib.raptor_policy.argtypes, lib.raptor_policy.restype = [f32p, f32p, f32p], None
+    lib.raptor_reset.argtypes, lib.raptor_reset.restype = [f32p], None
+    obs = np.ascontiguousarray(raptor_flight_obs, dtype=np.float32)
+    h, action = np.zeros(16, np.float32), np.zeros(4, np.float32)
+    for _ in range(2):
+        lib.raptor_reset(h.ctypes.data_as(f32p))
+        np.testing.assert_array_equal(h, raptor.model.layers[1].initial_hidden_state)
+        got = []
+        for o in obs:
+            lib.raptor_policy(o.ctypes.data_as(f32p), h.ctypes.data_as(f32p), action.ctypes.data_as(f32p))
+            got.append(action.copy())
+        assert_raptor_close(np.array(got), raptor, raptor_flight_obs, "C99")
+
+
+def test_recurrent_export_check_refuses_an_artifact_that_drops_the_hidden_state(raptor):
+    """The check of a recurrent export runs one flight: an artifact that restarts from h0 every call (or is
+    off by 2 × TOLERANCE) is refused; the torch twin itself passes."""
+    from flightstack.policy.export_check import check_recurrent_agrees
+
+    net = raptor.torch_net
+
+    def twin(o, h):
+        with torch.inference_mode():
+            action, h_next = net(torch.from_numpy(o), torch.from_numpy(h))
+        return action.numpy(), h_next.numpy()
+    assert check_recurrent_agrees("the twin", net, twin, raptor.card) == 0.0
+    for broken in (lambda o, h: twin(o, net.h0.numpy()[None]),
+                   lambda o, h: (twin(o, h)[0] + 2 * TOLERANCE, twin(o, h)[1])):
+        with pytest.raises(ExportMismatch, match="differs from torch"):
+            check_recurrent_agrees("a broken export", net, broken, raptor.card)

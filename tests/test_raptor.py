@@ -61,6 +61,61 @@ def test_the_adapter_reproduces_the_package_on_its_own_example(raptor):
     assert np.ptp(out, axis=0).min() > 0.1              # the sequence exercises the whole action range
 
 
+def _example(raptor) -> tuple[np.ndarray, np.ndarray]:
+    """The checkpoint's example, both of its sequences [2, 500, ...], in flightstack's motor commands."""
+    import h5py
+
+    with h5py.File(raptor.path, "r") as f:
+        obs, act = f["example"]["input"][()].swapaxes(0, 1).astype(np.float64), f["example"]["output"][()]
+    obs[..., 18:] = (obs[..., 18:] + 1.0) / 2.0
+    return obs, 0.5 + 0.5 * np.clip(act.swapaxes(0, 1), -1.0, 1.0)
+
+
+def _lockstep(raptor, observations) -> dict[str, np.ndarray]:
+    """act (numpy twin), act_torch (torch twin) and act_reference (the package) on the same sequence."""
+    return {what: np.array([getattr(raptor, what)(o) for o in observations])
+            for what in ("act", "act_torch", "act_reference")}
+
+
+def test_the_numpy_and_torch_twins_equal_the_package_on_its_example(raptor):
+    """Both sequences of the checkpoint's example, the GRU reset before each: the numpy twin act() flies,
+    the torch twin and the package's evaluate_step agree with each other and the recorded output to 1e-5."""
+    obs, want = _example(raptor)
+    for sequence, expected in zip(obs, want):
+        raptor.reset()
+        got = _lockstep(raptor, sequence)
+        for what, out in got.items():
+            np.testing.assert_allclose(out, expected, atol=1e-5, rtol=0, err_msg=what)
+            np.testing.assert_allclose(out, got["act_reference"], atol=1e-5, rtol=0, err_msg=what)
+
+
+def _random_flight(rng, n: int) -> np.ndarray:
+    """``n`` raptor_v1 observations of a tumbling, drifting vehicle: random-walk position, velocity and
+    rates, random rotations, previous actions anywhere in (and, for some, beyond) the motor range."""
+    from scipy.spatial.transform import Rotation
+
+    walk = np.cumsum(rng.normal(0.0, 0.3, (n, 9)), axis=0)
+    att = Rotation.random(n, random_state=rng).as_matrix().reshape(n, 9)
+    prev = rng.uniform(-0.2, 1.2, (n, 4))
+    return np.hstack([walk[:, :3], att, walk[:, 3:6], walk[:, 6:9], prev])
+
+
+def test_the_twins_equal_the_package_on_random_flights_and_after_reset(raptor):
+    """300 random-ish observations, then reset() and 300 more, every step in lockstep: the numpy and
+    torch twins equal the package's evaluate_step to 1e-5, from the initial hidden state again after the
+    reset, and the hidden states stay together (numpy twin vs the package's GRU state)."""
+    rng = np.random.default_rng(11)
+    raptor.reset()
+    for flight in (_random_flight(rng, 300), _random_flight(rng, 300)):
+        got = _lockstep(raptor, flight)
+        for what in ("act", "act_torch"):
+            np.testing.assert_allclose(got[what], got["act_reference"], atol=1e-5, rtol=0, err_msg=what)
+        np.testing.assert_allclose(raptor.numpy_raptor.hidden, raptor.model.layers[1].state[0], atol=1e-5, rtol=0)
+        assert (np.ptp(got["act"], axis=0) > 0.5).all()      # saturating both ends of the range
+        raptor.reset()
+        assert np.array_equal(raptor.numpy_raptor.hidden, raptor.model.layers[1].initial_hidden_state)
+
+
 def _features(quat, pos_ned=(0.0, 0.0, 0.0), vel_ned=(0.0, 0.0, 0.0), rate_frd=(0.0, 0.0, 0.0), yaw_sp=0.0):
     state = VehicleState(0, np.array(pos_ned, float), np.array(vel_ned, float), np.asarray(quat, float),
                          np.array(rate_frd, float))

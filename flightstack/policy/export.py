@@ -3,7 +3,8 @@
 Every target computes the whole policy, raw observation → physical action (the card's normalisation and
 action scaling inside), and carries the card. TorchScript and ONNX are reloaded and compared with torch on
 random observations during the export (:mod:`flightstack.policy.export_check`); the C needs a compiler
-for that, which the tests bring.
+for that, which the tests bring. POLICY ``raptor`` exports the RAPTOR foundation policy (a GRU: its
+hidden state is an input and an output of the exported module).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 from flightstack.policy.policy_file import load_policy
 
 TARGETS = ("torchscript", "onnx", "c")
+RAPTOR = "raptor"          # POLICY "raptor": the RAPTOR foundation policy's torch twin (``--policy raptor``)
 
 
 @dataclass(frozen=True)
@@ -23,17 +25,24 @@ class Exported:
 
 
 def export_policy(policy_path: str | Path, target: str, out: str | Path) -> Exported:
-    """Load ``policy_path`` (raises ``PolicyFileError`` for a bad file) and write it as ``target`` to ``out``
-    (a file; for C the stem of OUT.h + OUT.c). Raises ``ExportMismatch`` when the artifact disagrees."""
+    """Load ``policy_path`` (raises ``PolicyFileError`` for a bad file; ``"raptor"``: RAPTOR) and write it
+    as ``target`` to ``out`` (a file; for C the stem of OUT.h + OUT.c). Raises ``ExportMismatch`` when the
+    artifact disagrees."""
     if target not in TARGETS:
         raise ValueError(f"unknown export target {target!r}; known: {', '.join(TARGETS)}")
-    policy = load_policy(policy_path)
+    if str(policy_path) == RAPTOR:
+        from flightstack.policy.raptor import load_raptor
+        raptor = load_raptor()                         # RaptorUnavailable (a ValueError) without its package
+        card, net = raptor.card, raptor.torch_net
+    else:
+        policy = load_policy(policy_path)
+        card, net = policy.card, policy.net
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     if target == "torchscript":
         from flightstack.policy.export_torchscript import export_torchscript
-        return Exported(*export_torchscript(policy.card, policy.net, out))
+        return Exported(*export_torchscript(card, net, out))
     if target == "onnx":
         from flightstack.policy.export_onnx import export_onnx
-        return Exported(*export_onnx(policy.card, policy.net, out))
+        return Exported(*export_onnx(card, net, out))
     from flightstack.policy.export_c import export_c
-    return Exported(export_c(policy.card, policy.net, out), None)
+    return Exported(export_c(card, net, out), None)

@@ -2,7 +2,8 @@
 
 Each export step runs its artifact (the reloaded TorchScript module, an onnxruntime session) beside the
 torch ``PolicyNet`` and refuses to hand it over when the physical actions differ by more than
-:data:`TOLERANCE` anywhere.
+:data:`TOLERANCE` anywhere. A recurrent policy (``policy(obs, h) → (action, h')``, RAPTOR) is checked
+over the same observations taken as one flight, its hidden state carried through both.
 """
 
 from __future__ import annotations
@@ -46,4 +47,47 @@ def check_agrees(what: str, policy: PolicyNet, run: Callable[[np.ndarray], np.nd
     err = float(np.max(np.abs(got.astype(np.float64) - want))) if np.isfinite(got).all() else float("inf")
     if not err <= TOLERANCE:
         raise ExportMismatch(f"{what} differs from torch by {err:.3g} (> {TOLERANCE:g}) on {len(obs)} observations")
+    return err
+
+
+def is_recurrent(policy: torch.nn.Module) -> bool:
+    """A recurrent policy: ``policy(obs, h) → (action, h')``, its initial state the buffer ``h0``
+    (:class:`~flightstack.policy.raptor_net.RaptorNet`)."""
+    return isinstance(getattr(policy, "h0", None), torch.Tensor)
+
+
+def recurrent_actions(run: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]], obs: np.ndarray,
+                      h0: np.ndarray) -> np.ndarray:
+    """The actions of ``run(obs [1, n], h [1, H]) → (action, h')`` over the rows of ``obs`` as one
+    flight from ``h0``, the state carried from step to step."""
+    h = np.asarray(h0, dtype=np.float32)[None]
+    out = []
+    for row in np.asarray(obs, dtype=np.float32):
+        action, h = run(row[None], h)
+        out.append(np.asarray(action)[0])
+        h = np.asarray(h, dtype=np.float32)
+    return np.array(out)
+
+
+def torch_recurrent_actions(policy: torch.nn.Module, obs: np.ndarray) -> np.ndarray:
+    """The reference for a recurrent policy: the torch module's actions over ``obs`` as one flight."""
+    def run(o, h):
+        with torch.inference_mode():
+            action, h_next = policy(torch.from_numpy(o), torch.from_numpy(h))
+        return action.numpy(), h_next.numpy()
+    return recurrent_actions(run, obs, policy.h0.numpy())
+
+
+def check_recurrent_agrees(what: str, policy: torch.nn.Module,
+                           run: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]], card: dict) -> float:
+    """:func:`check_agrees` for a recurrent policy: the random observations are one flight, the hidden
+    state carried through both the artifact's ``run(obs, h)`` and torch from the policy's ``h0``."""
+    obs = random_observations(card)
+    want = torch_recurrent_actions(policy, obs)
+    got = recurrent_actions(run, obs, policy.h0.numpy())
+    if got.shape != want.shape:
+        raise ExportMismatch(f"{what} returned shape {got.shape}, torch {want.shape}")
+    err = float(np.max(np.abs(got.astype(np.float64) - want))) if np.isfinite(got).all() else float("inf")
+    if not err <= TOLERANCE:
+        raise ExportMismatch(f"{what} differs from torch by {err:.3g} (> {TOLERANCE:g}) over a {len(obs)}-step flight")
     return err

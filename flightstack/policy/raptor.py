@@ -15,10 +15,13 @@ fraction 0 … 1, thrust ∝ speed²) as ``0.5 + 0.5 u``, clipped to the range a
 
 The GRU's hidden state is reset when the policy starts watching a flight (load, arming); in shadow it is
 fed every observation with the PID's motor commands as previous action, so it has adapted to this
-vehicle by the time ``NN_ENABLE`` engages it. The network runs in the package's own numpy code (17 µs a
-call on the development machine, 23 µs with the conversions here; the same GRU in torch eager took 34 µs),
-checked by the package against the checkpoint's own recorded example as it loads. The package is an
-optional dependency (``pip install -e '.[raptor]'``), imported only by :func:`load_raptor`.
+vehicle by the time ``NN_ENABLE`` engages it. ``act`` runs the network's float32 numpy twin
+(:class:`~flightstack.policy.raptor_net.NumpyRaptorNet`, ~11 µs a call against 17–26 µs for the package's
+own ``evaluate_step`` with the conversions around it) on the checkpoint's weights; the package's
+model, which checks the checkpoint against its own recorded example as it loads, stays the reference
+(``act_reference``) and :class:`~flightstack.policy.raptor_net.RaptorNet` is the torch twin the
+exporters take. The package is an optional dependency (``pip install -e '.[raptor]'``), imported only by
+:func:`load_raptor`.
 """
 
 from __future__ import annotations
@@ -29,10 +32,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from flightstack.policy.observations import BUILDERS
 from flightstack.policy.policy import Policy
 from flightstack.policy.policy_file import make_card
+from flightstack.policy.raptor_net import PREV, NumpyRaptorNet, RaptorNet, raptor_weights
 from flightstack.policy.span import Span
 
 NAME = "raptor"
@@ -40,7 +45,6 @@ PACKAGE = "foundation-policy"
 INSTALL_HINT = "pip install -e '.[raptor]'"
 RATE_HZ = 100.0
 BUILDER = "raptor_v1"
-_PREV = slice(18, 22)                  # the previous action in the raptor_v1 observation
 
 
 class RaptorUnavailable(ValueError):
@@ -57,10 +61,14 @@ def raptor_card(provenance: dict[str, Any]) -> dict:
 
 class RaptorPolicy(Policy):
     """RAPTOR behind the runtime's :class:`Policy` interface: ``reset`` clears the GRU, ``act`` maps one
-    ``raptor_v1`` observation to four motor commands (rotor-speed fractions of rotors 0 … 3)."""
+    ``raptor_v1`` observation to four motor commands (rotor-speed fractions of rotors 0 … 3).
+
+    ``model`` is the package's loaded network (the reference, run by ``act_reference``), ``numpy_raptor``
+    the twin ``act`` runs, ``torch_net`` the torch twin (hidden state explicit) ``act_torch`` runs; each
+    keeps its own hidden state, so the three may be compared step by step after one ``reset``."""
 
     def __init__(self, model: Any, card: dict, path: Path | None = None):
-        # no torch network: the card's fields, as Policy.__init__ reads them, around the package's model
+        # the card's fields, as Policy.__init__ reads them; no PolicyNet (``net`` stays None)
         self.card = card
         self.net = None
         self.model = model
@@ -74,13 +82,30 @@ class RaptorPolicy(Policy):
         self.action_size = int(card["action"]["size"])
         self._offset = np.array(card["action"]["offset"])
         self._scale = np.array(card["action"]["scale"])
+        weights = raptor_weights(model)
+        self.numpy_raptor = NumpyRaptorNet(weights, self._scale, self._offset)
+        self.torch_net = RaptorNet(weights, self._scale, self._offset).eval()
+        self._torch_h = self.torch_net.h0[None].clone()
 
     def reset(self) -> None:
+        self.numpy_raptor.reset()
         self.model.reset()
+        self._torch_h = self.torch_net.h0[None].clone()
 
     def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.numpy_raptor(obs)
+
+    def act_torch(self, obs: np.ndarray) -> np.ndarray:
+        """:meth:`act` computed by the torch twin (its own hidden state, carried from call to call)."""
+        with torch.inference_mode():
+            action, self._torch_h = self.torch_net(torch.from_numpy(np.asarray(obs, dtype=np.float32))[None],
+                                                   self._torch_h)
+        return action[0].numpy().astype(np.float64)
+
+    def act_reference(self, obs: np.ndarray) -> np.ndarray:
+        """:meth:`act` computed by the package's own ``evaluate_step`` (its hidden state, not the twin's)."""
         x = np.array(obs, dtype=np.float32)
-        x[_PREV] = (x[_PREV] - self._offset) / self._scale          # previous motor commands → RAPTOR's u
+        x[PREV] = (x[PREV] - self._offset) / self._scale          # previous motor commands → RAPTOR's u
         u = self.model.evaluate_step(x[None])[0].astype(np.float64)
         return self._offset + self._scale * np.clip(u, -1.0, 1.0)
 
