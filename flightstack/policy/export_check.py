@@ -40,13 +40,17 @@ def check_agrees(what: str, policy: PolicyNet, run: Callable[[np.ndarray], np.nd
     """Largest deviation of ``run(obs)`` from the torch policy on random observations; raises
     :class:`ExportMismatch` beyond :data:`TOLERANCE` (or on a wrong shape or a non-finite action)."""
     obs = random_observations(card)
-    want = torch_actions(policy, obs)
-    got = np.asarray(run(obs))
+    return _deviation(what, np.asarray(run(obs)), torch_actions(policy, obs), f"on {len(obs)} observations")
+
+
+def _deviation(what: str, got: np.ndarray, want: np.ndarray, over: str) -> float:
+    """Largest ``|got − want|``; :class:`ExportMismatch` on a wrong shape, a non-finite action or beyond
+    :data:`TOLERANCE` (``over`` says on what, for the message)."""
     if got.shape != want.shape:
         raise ExportMismatch(f"{what} returned shape {got.shape}, torch {want.shape}")
     err = float(np.max(np.abs(got.astype(np.float64) - want))) if np.isfinite(got).all() else float("inf")
     if not err <= TOLERANCE:
-        raise ExportMismatch(f"{what} differs from torch by {err:.3g} (> {TOLERANCE:g}) on {len(obs)} observations")
+        raise ExportMismatch(f"{what} differs from torch by {err:.3g} (> {TOLERANCE:g}) {over}")
     return err
 
 
@@ -83,11 +87,5 @@ def check_recurrent_agrees(what: str, policy: torch.nn.Module,
     """:func:`check_agrees` for a recurrent policy: the random observations are one flight, the hidden
     state carried through both the artifact's ``run(obs, h)`` and torch from the policy's ``h0``."""
     obs = random_observations(card)
-    want = torch_recurrent_actions(policy, obs)
-    got = recurrent_actions(run, obs, policy.h0.numpy())
-    if got.shape != want.shape:
-        raise ExportMismatch(f"{what} returned shape {got.shape}, torch {want.shape}")
-    err = float(np.max(np.abs(got.astype(np.float64) - want))) if np.isfinite(got).all() else float("inf")
-    if not err <= TOLERANCE:
-        raise ExportMismatch(f"{what} differs from torch by {err:.3g} (> {TOLERANCE:g}) over a {len(obs)}-step flight")
-    return err
+    return _deviation(what, recurrent_actions(run, obs, policy.h0.numpy()), torch_recurrent_actions(policy, obs),
+                      f"over a {len(obs)}-step flight")
