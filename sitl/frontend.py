@@ -12,16 +12,14 @@ from typing import TYPE_CHECKING
 
 from flightstack.frames import quat_to_euler
 from flightstack.mavlink.signing import load_signing_key
+from flightstack.policy.sources import RAPTOR, load_policy_source
 from sitl.demo import HoverDemo
 from sitl.home import DEFAULT_HOME
 from sitl.simulation import SimConfig, Simulation, WindConfig
 
 if TYPE_CHECKING:
-    from flightstack.policy.raptor import RaptorPolicy
+    from flightstack.policy.policy import Policy
 
-
-#: ``--policy raptor``: the RAPTOR foundation policy (flightstack.policy.raptor), not a file
-RAPTOR = "raptor"
 #: the policy ``--controller neural`` flies when no ``--policy`` is given (shipped by the training issue)
 DEFAULT_POLICY_PATH = Path(__file__).resolve().parent.parent / "models" / "policies" / "default.pt"
 
@@ -41,13 +39,10 @@ def policy_path_from_args(args: argparse.Namespace) -> Path | None:
     return None
 
 
-def raptor_from_args(args: argparse.Namespace) -> RaptorPolicy | None:
+def raptor_from_args(args: argparse.Namespace) -> Policy | None:
     """The RAPTOR foundation policy for ``--policy raptor`` (RaptorUnavailable, a ValueError, when its
-    package is not installed), else None. Imported here: a SITL without it never loads the package."""
-    if args.policy != RAPTOR:
-        return None
-    from flightstack.policy.raptor import load_raptor
-    return load_raptor()
+    package is not installed), else None. Loaded here: a SITL without it never imports the package."""
+    return load_policy_source(RAPTOR) if args.policy == RAPTOR else None
 
 
 def config_from_args(args: argparse.Namespace) -> SimConfig:

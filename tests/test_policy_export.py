@@ -23,13 +23,13 @@ import torch
 
 from flightstack.logs.flight_log import read_flight_log
 from flightstack.policy import load_policy, save_policy
-from flightstack.policy.export import RAPTOR
 from flightstack.policy.export_c import c_float, c_identifier, export_c
 from flightstack.policy.export_check import (TOLERANCE, ExportMismatch, check_agrees, random_observations,
                                              torch_actions)
 from flightstack.policy.mlp import Mlp
 from flightstack.policy.observations import BUILDERS
 from flightstack.policy.policy_file import make_card, policy_net
+from flightstack.policy.sources import RAPTOR
 from scenario import fly_to_hover, make_sim
 
 N_OBS = 1000

@@ -12,10 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from flightstack.policy.policy_file import load_policy
+from flightstack.policy.sources import load_policy_source
 
 TARGETS = ("torchscript", "onnx", "c")
-RAPTOR = "raptor"          # POLICY "raptor": the RAPTOR foundation policy's torch twin (``--policy raptor``)
 
 
 @dataclass(frozen=True)
@@ -30,13 +29,8 @@ def export_policy(policy_path: str | Path, target: str, out: str | Path) -> Expo
     artifact disagrees."""
     if target not in TARGETS:
         raise ValueError(f"unknown export target {target!r}; known: {', '.join(TARGETS)}")
-    if str(policy_path) == RAPTOR:
-        from flightstack.policy.raptor import load_raptor
-        raptor = load_raptor()                         # RaptorUnavailable (a ValueError) without its package
-        card, net = raptor.card, raptor.torch_net
-    else:
-        policy = load_policy(policy_path)
-        card, net = policy.card, policy.net
+    policy = load_policy_source(policy_path)
+    card, net = policy.card, policy.export_net
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     if target == "torchscript":
         from flightstack.policy.export_torchscript import export_torchscript

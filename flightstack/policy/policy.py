@@ -49,6 +49,11 @@ class Policy:
         self._net = module
         self.numpy_net = NumpyPolicyNet.mirror(module)
 
+    @property
+    def export_net(self) -> torch.nn.Module | None:
+        """The torch module the exporters take (raw observation → physical action): the network itself."""
+        return self._net
+
     def reset(self) -> None:
         """Forget any internal state (a feed-forward network has none)."""
 

@@ -87,6 +87,11 @@ class RaptorPolicy(Policy):
         self.torch_net = RaptorNet(weights, self._scale, self._offset).eval()
         self._torch_h = self.torch_net.h0[None].clone()
 
+    @property
+    def export_net(self) -> RaptorNet:
+        """The torch twin, hidden state explicit: ``(obs, h) → (action, h')``."""
+        return self.torch_net
+
     def reset(self) -> None:
         self.numpy_raptor.reset()
         self.model.reset()
