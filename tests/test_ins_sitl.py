@@ -13,7 +13,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pytest
 
 from flightstack.commander.modes import CopterMode
 from flightstack.estimation.health import EstimatorFlags, InsStatus

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from flightstack.control.hover_thrust import HoverThrustEstimator
 from flightstack.control.pid import Pid
 from flightstack.control.setpoints import AttitudeSetpoint, VelocitySetpoint
