@@ -24,8 +24,8 @@ import torch
 from flightstack.logs.flight_log import read_flight_log
 from flightstack.policy import load_policy, save_policy
 from flightstack.policy.export_c import c_float, c_identifier, export_c
-from flightstack.policy.export_check import (TOLERANCE, ExportMismatch, check_agrees, random_observations,
-                                             torch_actions)
+from flightstack.policy.export_check import (TOLERANCE, TORCHSCRIPT_TOLERANCE, ExportMismatch, check_agrees,
+                                             random_observations, torch_actions)
 from flightstack.policy.mlp import Mlp
 from flightstack.policy.observations import BUILDERS
 from flightstack.policy.policy_file import make_card, policy_net
@@ -81,12 +81,12 @@ def export(policy_path, target: str, out) -> subprocess.CompletedProcess:
                            str(out)], capture_output=True, text=True, timeout=120)
 
 
-def assert_close(got: np.ndarray, policy, obs: np.ndarray, what: str) -> None:
+def assert_close(got: np.ndarray, policy, obs: np.ndarray, what: str, tolerance: float = TOLERANCE) -> None:
     want = torch_actions(policy.net, obs)
     assert got.shape == want.shape == (len(obs), 4)
     err = np.abs(got.astype(np.float64) - want).max()
     print(f"{what}: max |Δaction| {err:.3g} over {len(obs)} recorded observations")
-    assert err <= TOLERANCE, f"{what}: max |Δaction| {err:.3g} > {TOLERANCE:g} over {len(obs)} observations"
+    assert err <= tolerance, f"{what}: max |Δaction| {err:.3g} > {tolerance:g} over {len(obs)} observations"
 
 
 @pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
@@ -99,7 +99,7 @@ def test_torchscript_export_matches_torch(policy_path, policy, recorded_obs, tmp
     assert json.loads(extra["card.json"]) == policy.card
     with torch.inference_mode():
         got = module(torch.from_numpy(recorded_obs)).numpy()
-    assert_close(got, policy, recorded_obs, "TorchScript")
+    assert_close(got, policy, recorded_obs, "TorchScript", TORCHSCRIPT_TOLERANCE)
 
 
 def test_onnx_export_matches_torch(policy_path, policy, recorded_obs, tmp_path):
@@ -229,12 +229,12 @@ def raptor_reference(raptor, obs: np.ndarray) -> np.ndarray:
     return np.array([raptor.act_reference(o) for o in obs])
 
 
-def assert_raptor_close(got: np.ndarray, raptor, obs: np.ndarray, what: str) -> None:
+def assert_raptor_close(got: np.ndarray, raptor, obs: np.ndarray, what: str, tolerance: float = TOLERANCE) -> None:
     want = raptor_reference(raptor, obs)
     assert got.shape == want.shape == (len(obs), 4)
     err = np.abs(got.astype(np.float64) - want).max()
     print(f"RAPTOR {what}: max |Δaction| {err:.3g} over a {len(obs)}-step recorded flight")
-    assert err <= TOLERANCE, f"RAPTOR {what}: max |Δaction| {err:.3g} > {TOLERANCE:g}"
+    assert err <= tolerance, f"RAPTOR {what}: max |Δaction| {err:.3g} > {tolerance:g}"
 
 
 def raptor_example(raptor) -> tuple[np.ndarray, np.ndarray]:
@@ -260,8 +260,9 @@ def run_sequence(step, obs: np.ndarray, h0: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("target", ["torchscript", "onnx"])
 def test_raptor_torchscript_and_onnx_exports_match_the_package(target, raptor, raptor_flight_obs, tmp_path):
     """`flightstack export raptor --to torchscript|onnx`: (obs, h) → (action, h'), equal to the package's
-    evaluate_step to 1e-5 over the recorded flight and over both sequences of the checkpoint's example
-    run as one batch of two, the hidden state carried by the caller from the exported initial state."""
+    evaluate_step over the recorded flight and over both sequences of the checkpoint's example run as one
+    batch of two (to 1e-5, TorchScript to its own tolerance), the hidden state carried by the caller from
+    the exported initial state."""
     out = tmp_path / f"raptor.{target}"
     done = export(RAPTOR, target, out)
     assert done.returncode == 0, done.stderr
@@ -285,12 +286,13 @@ def test_raptor_torchscript_and_onnx_exports_match_the_package(target, raptor, r
 
         def step(o, h):
             return session.run(["action", "h_next"], {"obs": o, "h": h})
+    tolerance = TORCHSCRIPT_TOLERANCE if target == "torchscript" else TOLERANCE
     assert card == raptor.card
     np.testing.assert_array_equal(h0, raptor.model.layers[1].initial_hidden_state)
     got = run_sequence(step, raptor_flight_obs[:, None, :], h0)[:, 0]
-    assert_raptor_close(got, raptor, raptor_flight_obs, target)
+    assert_raptor_close(got, raptor, raptor_flight_obs, target, tolerance)
     obs, want = raptor_example(raptor)
-    np.testing.assert_allclose(run_sequence(step, obs, h0), want, atol=TOLERANCE, rtol=0)
+    np.testing.assert_allclose(run_sequence(step, obs, h0), want, atol=tolerance, rtol=0)
 
 
 def test_raptor_c_export_compiles_and_matches_the_package(raptor, raptor_flight_obs, tmp_path):

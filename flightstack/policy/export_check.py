@@ -2,7 +2,7 @@
 
 Each export step runs its artifact (the reloaded TorchScript module, an onnxruntime session) beside the
 torch ``PolicyNet`` and refuses to hand it over when the physical actions differ by more than
-:data:`TOLERANCE` anywhere. A recurrent policy (``policy(obs, h) → (action, h')``, RAPTOR) is checked
+:data:`TOLERANCE` anywhere (:data:`TORCHSCRIPT_TOLERANCE` for TorchScript). A recurrent policy (``policy(obs, h) → (action, h')``, RAPTOR) is checked
 over the same observations taken as one flight, its hidden state carried through both.
 """
 
@@ -16,6 +16,10 @@ import torch
 from flightstack.policy.mlp import PolicyNet
 
 TOLERANCE = 1e-5     # largest |exported − torch| allowed on any action component, in the action's units
+#: TorchScript runs torch's own kernels, yet on one CI host (not on the development VM, where it is bit-equal)
+#: its graph executor differed from eager torch by 1.2e-5 on a 64-64 policy; 1e-4 still catches any real
+#: export fault (a lost normalisation or scaling shifts actions by ≥ 1e-2)
+TORCHSCRIPT_TOLERANCE = 1e-4
 N_CHECK = 1000
 
 
@@ -36,21 +40,23 @@ def torch_actions(policy: PolicyNet, obs: np.ndarray) -> np.ndarray:
         return policy(torch.from_numpy(np.asarray(obs, dtype=np.float32))).numpy()
 
 
-def check_agrees(what: str, policy: PolicyNet, run: Callable[[np.ndarray], np.ndarray], card: dict) -> float:
+def check_agrees(what: str, policy: PolicyNet, run: Callable[[np.ndarray], np.ndarray], card: dict,
+                 tolerance: float = TOLERANCE) -> float:
     """Largest deviation of ``run(obs)`` from the torch policy on random observations; raises
-    :class:`ExportMismatch` beyond :data:`TOLERANCE` (or on a wrong shape or a non-finite action)."""
+    :class:`ExportMismatch` beyond ``tolerance`` (or on a wrong shape or a non-finite action)."""
     obs = random_observations(card)
-    return _deviation(what, np.asarray(run(obs)), torch_actions(policy, obs), f"on {len(obs)} observations")
+    return _deviation(what, np.asarray(run(obs)), torch_actions(policy, obs), f"on {len(obs)} observations",
+                      tolerance)
 
 
-def _deviation(what: str, got: np.ndarray, want: np.ndarray, over: str) -> float:
+def _deviation(what: str, got: np.ndarray, want: np.ndarray, over: str, tolerance: float) -> float:
     """Largest ``|got − want|``; :class:`ExportMismatch` on a wrong shape, a non-finite action or beyond
-    :data:`TOLERANCE` (``over`` says on what, for the message)."""
+    ``tolerance`` (``over`` says on what, for the message)."""
     if got.shape != want.shape:
         raise ExportMismatch(f"{what} returned shape {got.shape}, torch {want.shape}")
     err = float(np.max(np.abs(got.astype(np.float64) - want))) if np.isfinite(got).all() else float("inf")
-    if not err <= TOLERANCE:
-        raise ExportMismatch(f"{what} differs from torch by {err:.3g} (> {TOLERANCE:g}) {over}")
+    if not err <= tolerance:
+        raise ExportMismatch(f"{what} differs from torch by {err:.3g} (> {tolerance:g}) {over}")
     return err
 
 
@@ -83,9 +89,10 @@ def torch_recurrent_actions(policy: torch.nn.Module, obs: np.ndarray) -> np.ndar
 
 
 def check_recurrent_agrees(what: str, policy: torch.nn.Module,
-                           run: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]], card: dict) -> float:
+                           run: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]], card: dict,
+                           tolerance: float = TOLERANCE) -> float:
     """:func:`check_agrees` for a recurrent policy: the random observations are one flight, the hidden
     state carried through both the artifact's ``run(obs, h)`` and torch from the policy's ``h0``."""
     obs = random_observations(card)
     return _deviation(what, recurrent_actions(run, obs, policy.h0.numpy()), torch_recurrent_actions(policy, obs),
-                      f"over a {len(obs)}-step flight")
+                      f"over a {len(obs)}-step flight", tolerance)

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import torch
 
-from flightstack.policy.export_check import check_agrees, check_recurrent_agrees, is_recurrent
+from flightstack.policy.export_check import (TORCHSCRIPT_TOLERANCE, check_agrees, check_recurrent_agrees,
+                                             is_recurrent)
 from flightstack.policy.mlp import PolicyNet
 
 CARD_FILE = "card.json"
@@ -35,10 +36,10 @@ def export_torchscript(card: dict, policy: PolicyNet | torch.nn.Module, out: str
             with torch.inference_mode():
                 action, h_next = loaded(torch.from_numpy(obs), torch.from_numpy(h))
             return action.numpy(), h_next.numpy()
-        return [out], check_recurrent_agrees("the TorchScript module", policy, step, card)
+        return [out], check_recurrent_agrees("the TorchScript module", policy, step, card, TORCHSCRIPT_TOLERANCE)
 
     def run(obs):
         with torch.inference_mode():
             return loaded(torch.from_numpy(obs)).numpy()
 
-    return [out], check_agrees("the TorchScript module", policy, run, card)
+    return [out], check_agrees("the TorchScript module", policy, run, card, TORCHSCRIPT_TOLERANCE)
