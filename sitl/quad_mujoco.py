@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 from flightstack.actuator_command import ActuatorCommand
+from flightstack.learning.quad_model import QuadModel
 from sitl.vehicle import TruthState
 
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "hummingbird" / "hummingbird.xml"
@@ -75,6 +76,7 @@ class HummingbirdParams:
     battery_cells: int
     battery_capacity_mah: float
     battery_internal_resistance_ohm: float
+    inertia_kgm2: tuple[float, float, float]         # whole vehicle, rotors included, about its centre of mass
 
     @property
     def max_thrust_per_rotor_n(self) -> float:
@@ -131,7 +133,28 @@ class HummingbirdParams:
             battery_cells=int(_numeric(model, "battery_cells")),
             battery_capacity_mah=_numeric(model, "battery_capacity_mah"),
             battery_internal_resistance_ohm=_numeric(model, "battery_internal_resistance_ohm"),
+            inertia_kgm2=_subtree_inertia(model, base),
         )
+
+    def quad_model(self) -> QuadModel:
+        """The figures the learning pipeline identifies and trains on (:class:`QuadModel`)."""
+        return QuadModel(mass_kg=self.mass_kg, inertia_kgm2=self.inertia_kgm2, arm_length_m=self.arm_length_m,
+                         thrust_coeff=self.thrust_coeff, moment_coeff_m=self.moment_coeff_m,
+                         max_rotor_speed_radps=self.max_rotor_speed_radps, motor_tau_up_s=self.motor_tau_up_s,
+                         motor_tau_down_s=self.motor_tau_down_s, rotor_drag_coeff=self.rotor_drag_coeff,
+                         gravity_mps2=self.gravity_mps2)
+
+
+def _subtree_inertia(model: mujoco.MjModel, root: int) -> tuple[float, float, float]:
+    """Principal moments (FRD = FLU diagonal) of ``root`` and the bodies welded to it, about the root's
+    centre of mass: each body's diagonal inertia plus its mass times its squared offset (parallel axes)."""
+    centre = model.body_ipos[root]
+    total = np.array(model.body_inertia[root], dtype=float)
+    for body in range(model.nbody):
+        if body != root and model.body_parentid[body] == root:
+            d = model.body_pos[body] + model.body_ipos[body] - centre
+            total += model.body_inertia[body] + model.body_mass[body] * (d @ d - d * d)
+    return tuple(float(v) for v in total)
 
 
 class QuadMujoco:
