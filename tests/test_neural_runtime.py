@@ -20,6 +20,7 @@ from flightstack.control.mixer import QuadMixer
 from flightstack.control.rate import RatePid
 from flightstack.control.setpoints import AttitudeSetpoint, RateSetpoint
 from flightstack.logs.flight_log import read_flight_log
+from flightstack.mavlink.messages import NN_COMPONENT_ID
 from flightstack.params import ParamError, default_store
 from flightstack.policy.observations import BUILDERS
 from flightstack.policy.policy_file import load_policy
@@ -108,6 +109,12 @@ def test_behaviour_cloning_learns_the_pids_command(cloned_policy):
     assert card["provenance"]["method"] == "behaviour cloning of the PID" and card["architecture"]["hidden"] == [16]
 
 
+def controller_heartbeat(gcs, status: int):
+    """The neural controller component's HEARTBEAT with ``status`` (ACTIVE flying, STANDBY in shadow)."""
+    return gcs.recv("HEARTBEAT", 5, lambda h: h.get_srcComponent() == NN_COMPONENT_ID and h.system_status == status
+                    and h.type == m.MAV_TYPE_ONBOARD_CONTROLLER and h.autopilot == m.MAV_AUTOPILOT_INVALID)
+
+
 def test_param_set_over_mavlink_swaps_controllers_bumplessly(cloned_policy, tmp_path):
     """The policy trained above flies a GUIDED hover when a ground station sets NN_ENABLE 1, PID again at 0."""
     with Gcs("udpin:127.0.0.1:0") as gcs, SitlThread([f"udpout:127.0.0.1:{gcs.port}"], speedup=5.0, seed=6,
@@ -120,6 +127,7 @@ def test_param_set_over_mavlink_swaps_controllers_bumplessly(cloned_policy, tmp_
         assert gcs.recv("GLOBAL_POSITION_INT", 30, lambda p: p.relative_alt > 9900) is not None
         assert sitl.wait(lambda: sitl.sim.time_s > 16.0, 30)
         assert gcs.recv("NAMED_VALUE_INT", 5, lambda v: v.name == "NN_ACTIVE" and v.value == 0)
+        assert controller_heartbeat(gcs, m.MAV_STATE_STANDBY) is not None          # loaded, in shadow
 
         def param_set(name: str, value: float):
             gcs.drain()
@@ -132,12 +140,16 @@ def test_param_set_over_mavlink_swaps_controllers_bumplessly(cloned_policy, tmp_
         assert param_set("NN_ENABLE", 1).param_value == 1
         assert statustext("Controller: neural bc_pid") is not None
         assert gcs.recv("NAMED_VALUE_INT", 5, lambda v: v.name == "NN_ACTIVE" and v.value == 1)
+        flying = controller_heartbeat(gcs, m.MAV_STATE_ACTIVE)
+        assert flying.custom_mode == 1
+        assert not gcs.conn.probably_vehicle_heartbeat(flying)   # pymavlink/MAVProxy keep targeting the autopilot
         assert sitl.ap.controller == "neural"
         start = sitl.sim.time_s
         assert sitl.wait(lambda: sitl.sim.time_s > start + 5.0, 30)
         assert param_set("NN_ENABLE", 0).param_value == 0
         assert statustext("Controller: PID") is not None
         assert gcs.recv("NAMED_VALUE_INT", 5, lambda v: v.name == "NN_ACTIVE" and v.value == 0)
+        assert controller_heartbeat(gcs, m.MAV_STATE_STANDBY).custom_mode == 0
         # refused in a mode outside NN_IN_MODES: the echo says 0 and a STATUSTEXT says why
         assert param_set("NN_IN_MODES", 1 << 5).param_value == 32                      # LOITER only
         assert param_set("NN_ENABLE", 1).param_value == 0

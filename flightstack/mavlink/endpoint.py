@@ -36,7 +36,7 @@ from flightstack.mavlink.commands import Command, CommandService, command_name
 from flightstack.mavlink.ftp import ftp_nak
 from flightstack.mavlink.link import Link
 from flightstack.mavlink.link_failsafe import GcsFailsafe
-from flightstack.mavlink.messages import Telemetry, TruthLike, statustext_chunks
+from flightstack.mavlink.messages import NN_COMPONENT_ID, Telemetry, TruthLike, statustext_chunks
 from flightstack.mavlink.mission_service import MissionService
 from flightstack.mavlink.offboard import Offboard
 from flightstack.mavlink.params_service import ParamService
@@ -51,6 +51,7 @@ POLL_INTERVAL_S = 0.002
 SIGNING_CLOCK_EVERY_S = 1.0
 WARN_REPEAT_S = 2.0              # the same warning text goes out at most this often
 DUPLICATE_WINDOW_S = 3.0         # a COMMAND_LONG retransmission (confirmation > 0) within it is not re-run
+CONTROLLER_HEARTBEAT = "controller heartbeat"   # its key among a stream pass's built messages
 ACK_FOR_SET_MODE = m.MAVLINK_MSG_ID_SET_MODE   # ArduPilot answers SET_MODE with COMMAND_ACK(command=11)
 
 
@@ -258,6 +259,8 @@ class MavlinkEndpoint:
                 msg = built[msg_id]
                 if msg is not None:
                     link.send(msg)
+            if m.MAVLINK_MSG_ID_HEARTBEAT in due:
+                self._send_controller_heartbeat(link.send, built)
         if self.tlog is not None:
             for msg_id in self._tlog_schedule.due(t_us):
                 if msg_id not in built:
@@ -265,10 +268,25 @@ class MavlinkEndpoint:
             for msg in built.values():
                 if msg is not None:
                     self.tlog.write_message(t_us, msg)
+            if m.MAVLINK_MSG_ID_HEARTBEAT in built:
+                self._send_controller_heartbeat(lambda msg, c: self.tlog.write_message(t_us, msg, c), built)
         schedules = [link.schedule for link in self.links]
         if self._tlog_schedule is not None:
             schedules.append(self._tlog_schedule)
         self._next_stream_us = min((s.next_due_us for s in schedules), default=t_us + 1_000_000)
+
+    def _send_controller_heartbeat(self, send: Callable, built: dict) -> None:
+        """The neural controller's own HEARTBEAT (from its component) beside the autopilot's."""
+        if CONTROLLER_HEARTBEAT not in built:
+            try:
+                built[CONTROLLER_HEARTBEAT] = self.telemetry.controller_heartbeat()
+            except Exception as exc:              # noqa: BLE001 — a telemetry bug must not stop the vehicle
+                self.build_errors += 1
+                self.last_error = f"building the controller heartbeat: {exc!r}"
+                built[CONTROLLER_HEARTBEAT] = None
+        msg = built[CONTROLLER_HEARTBEAT]
+        if msg is not None:
+            send(msg, NN_COMPONENT_ID)
 
     # ------------------------------------------------------------------ receiving
     def _deliver(self, link: Link, data: bytes) -> None:

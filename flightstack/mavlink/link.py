@@ -44,15 +44,9 @@ class Link:
         self.name = name
         self.datagram = datagram
         self._write = write
-        self.mav = SigningMAVLink(self, system_id, component_id)
-        self.mav.robust_parsing = True
-        if signing_key is not None:
-            s = self.mav.signing
-            s.secret_key = signing_key
-            s.sign_outgoing = True
-            s.link_id = link_id & 0xFF
-            s.timestamp = signing_timestamp_now()
-            s.allow_unsigned_callback = lambda _mav, _msg_id: True     # policy is applied per message later
+        self._system_id, self._signing_key, self._link_id = system_id, signing_key, link_id
+        self.mav = self._make_mav(component_id)
+        self._component_mavs: dict[int, SigningMAVLink] = {}     # other onboard components sending here
         self.schedule = None                      # StreamSchedule, set by the endpoint
         self.rx_messages = 0
         self.rx_bad = 0
@@ -67,6 +61,18 @@ class Link:
         self._tokens = float(STREAM_BURST)
         self._tokens_s: float | None = None
 
+    def _make_mav(self, component_id: int) -> SigningMAVLink:
+        mav = SigningMAVLink(self, self._system_id, component_id)
+        mav.robust_parsing = True
+        if self._signing_key is not None:
+            s = mav.signing
+            s.secret_key = self._signing_key
+            s.sign_outgoing = True
+            s.link_id = self._link_id & 0xFF
+            s.timestamp = signing_timestamp_now()
+            s.allow_unsigned_callback = lambda _mav, _msg_id: True     # policy is applied per message later
+        return mav
+
     def write(self, buf: bytes) -> None:
         """pymavlink's ``MAVLink.send`` writes the packed frame here."""
         if self._write(buf):
@@ -74,9 +80,15 @@ class Link:
         else:
             self.tx_dropped += 1
 
-    def send(self, msg: mavlink2.MAVLink_message) -> None:
+    def send(self, msg: mavlink2.MAVLink_message, component_id: int | None = None) -> None:
+        """Send ``msg`` from the autopilot, or from another onboard ``component_id`` (its own sequence
+        numbers and signing stream, as a separate component has)."""
+        mav = self.mav
+        if component_id is not None and component_id != mav.srcComponent:
+            mav = self._component_mavs.get(component_id) or self._component_mavs.setdefault(
+                component_id, self._make_mav(component_id))
         try:
-            self.mav.send(msg)
+            mav.send(msg)
         except Exception as exc:                  # noqa: BLE001 — a field out of range is a bug, not a crash
             self.tx_errors += 1
             self.last_error = f"sending {msg.get_type()}: {exc!r}"
@@ -94,9 +106,10 @@ class Link:
 
     def refresh_signing_clock(self) -> None:
         """Keep the signing timestamp at wall time so a newly connecting GCS accepts our stream."""
-        s = self.mav.signing
-        if s.secret_key is not None:
-            s.timestamp = max(s.timestamp, signing_timestamp_now())
+        for mav in (self.mav, *self._component_mavs.values()):
+            s = mav.signing
+            if s.secret_key is not None:
+                s.timestamp = max(s.timestamp, signing_timestamp_now())
 
     def receive(self, data: bytes) -> list[mavlink2.MAVLink_message]:
         """Parse bytes from the peer; returns the good, known messages (bad and unknown ones are counted).

@@ -46,6 +46,8 @@ TAKEOFF_DONE_M = 0.5               # TAKEOFF landed-state ends this close to the
 STATUSTEXT_BYTES = 50
 #: NAMED_VALUE_INT telling which controller flies while a policy is loaded: 0 PID (policy in shadow), 1 neural
 NN_ACTIVE_NAME = b"NN_ACTIVE"
+#: the component that heartbeats for the neural controller while a policy is loaded (MAV_COMP_ID_USER1)
+NN_COMPONENT_ID = 25
 
 _MOTORS = slice(TRACE_COLUMNS.index("motor_0"), TRACE_COLUMNS.index("motor_3") + 1)
 _SP_POS = slice(TRACE_COLUMNS.index("sp_pos_n_m"), TRACE_COLUMNS.index("sp_pos_d_m") + 1)
@@ -456,9 +458,20 @@ class Telemetry:
                                            float(r[0]), float(r[1]), float(r[2]), lat, lon, alt, 0.0, 0.0,
                                            float(v[0]), float(v[1]), float(v[2]), _e7(lat), _e7(lon))
 
+    def controller_heartbeat(self) -> m.MAVLink_message | None:
+        """HEARTBEAT of the neural controller, sent from :data:`NN_COMPONENT_ID` beside the autopilot's own
+        (none without a loaded policy): type MAV_TYPE_ONBOARD_CONTROLLER, autopilot MAV_AUTOPILOT_INVALID
+        (so pymavlink, MAVProxy and MAVSDK never take it for the vehicle), system_status MAV_STATE_ACTIVE
+        while the policy flies and MAV_STATE_STANDBY while it runs in shadow, custom_mode 1 / 0 likewise.
+        The autopilot's HEARTBEAT keeps reporting the flight mode, as ground stations decode it."""
+        if self.ap.nn is None:
+            return None
+        flying = self.ap.controller == "neural"
+        return m.MAVLink_heartbeat_message(m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_AUTOPILOT_INVALID, 0, int(flying),
+                                           m.MAV_STATE_ACTIVE if flying else m.MAV_STATE_STANDBY, 3)
+
     def nn_active(self) -> m.MAVLink_message | None:
-        """NAMED_VALUE_INT ``NN_ACTIVE`` (none without a loaded policy). HEARTBEAT keeps reporting the
-        flight mode, as ground stations decode it; no SYS_STATUS bit means "learned controller"."""
+        """NAMED_VALUE_INT ``NN_ACTIVE`` (none without a loaded policy): 1 while the policy flies."""
         if self.ap.nn is None:
             return None
         return m.MAVLink_named_value_int_message(self._boot_ms(), NN_ACTIVE_NAME, int(self.ap.controller == "neural"))

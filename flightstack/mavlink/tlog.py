@@ -38,15 +38,22 @@ class TlogWriter:
         self._file = open(self.path, "ab")
         self.epoch_us = int(time.time() * 1e6) if epoch_us is None else epoch_us
         self._sink = _Sink()
+        self._system_id = system_id
         self._mav = mavlink2.MAVLink(self._sink, system_id, component_id)
+        self._component_mavs: dict[int, mavlink2.MAVLink] = {}
         self._next_flush_s = time.monotonic() + FLUSH_EVERY_S
 
     def write_raw(self, t_us: int, frame: bytes) -> None:
         self._file.write(_STAMP.pack(self.epoch_us + t_us))
         self._file.write(frame)
 
-    def write_message(self, t_us: int, msg: mavlink2.MAVLink_message) -> None:
-        self._mav.send(msg)
+    def write_message(self, t_us: int, msg: mavlink2.MAVLink_message, component_id: int | None = None) -> None:
+        """Log ``msg`` as sent by the autopilot, or by another onboard ``component_id``."""
+        mav = self._mav
+        if component_id is not None and component_id != mav.srcComponent:
+            mav = self._component_mavs.get(component_id) or self._component_mavs.setdefault(
+                component_id, mavlink2.MAVLink(self._sink, self._system_id, component_id))
+        mav.send(msg)
         self.write_raw(t_us, self._sink.last)
 
     def maybe_flush(self, wall_s: float) -> None:
