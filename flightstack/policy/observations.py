@@ -95,6 +95,12 @@ _RATE = _axes("rate", "radps")
 _MATRIX = tuple(f"att_r{i}{j}" for i in range(3) for j in range(3))
 
 
+def _nan_to_zero(v: np.ndarray) -> np.ndarray:
+    """NaN components (an uncontrolled setpoint axis) → 0; ``np.where`` runs in a quarter of
+    ``np.nan_to_num``'s time on a 3-vector, which counts at the policy's call rate."""
+    return np.where(v == v, v, 0.0)
+
+
 def rate_features(state: VehicleState, sp: RateSetpoint) -> np.ndarray:
     rate = state.rate_frd_radps
     return np.concatenate((sp.rate_frd_radps - rate, rate, (sp.thrust,)))
@@ -113,14 +119,14 @@ def _heading_view(state: VehicleState, yaw_rad: float) -> tuple[np.ndarray, np.n
 
 def velocity_features(state: VehicleState, sp: VelocitySetpoint) -> np.ndarray:
     to_heading, att = _heading_view(state, sp.yaw_rad)
-    vel_err = np.nan_to_num(sp.vel_ned_mps - state.vel_ned_mps, nan=0.0)
+    vel_err = _nan_to_zero(sp.vel_ned_mps - state.vel_ned_mps)
     return np.concatenate((att.ravel(), to_heading @ vel_err, state.rate_frd_radps))
 
 
 def position_features(state: VehicleState, sp: PositionSetpoint) -> np.ndarray:
     to_heading, att = _heading_view(state, sp.yaw_rad)
-    pos_err = np.nan_to_num(sp.pos_ned_m - state.pos_ned_m, nan=0.0)
-    vel_err = np.nan_to_num(sp.vel_ff_ned_mps - state.vel_ned_mps, nan=0.0)
+    pos_err = _nan_to_zero(sp.pos_ned_m - state.pos_ned_m)
+    vel_err = _nan_to_zero(sp.vel_ff_ned_mps - state.vel_ned_mps)
     return np.concatenate((att.ravel(), to_heading @ pos_err, to_heading @ vel_err, state.rate_frd_radps))
 
 
@@ -128,14 +134,16 @@ def position_features(state: VehicleState, sp: PositionSetpoint) -> np.ndarray:
 RAPTOR_BODY_YAW_RAD = -math.pi / 4
 _FLU = np.diag([1.0, -1.0, -1.0])      # FRD ↔ FLU, and NED-like ↔ (x, y, z up): its own inverse
 _RAPTOR_BODY = heading_matrix(RAPTOR_BODY_YAW_RAD)          # presented body → FRD
+_PRESENTED_FLU = _RAPTOR_BODY @ _FLU                       # presented body, FLU axes → FRD (FLU: exact sign flips)
+_FRD_TO_PRESENTED_FLU = _FLU @ _RAPTOR_BODY.T
 
 
 def raptor_features(state: VehicleState, sp: PositionSetpoint) -> np.ndarray:
     to_world = _FLU @ heading_matrix(sp.yaw_rad + RAPTOR_BODY_YAW_RAD).T      # NED → RAPTOR's world (FLU)
-    att = to_world @ quat_to_dcm(state.quat) @ _RAPTOR_BODY @ _FLU
-    pos = to_world @ np.nan_to_num(state.pos_ned_m - sp.pos_ned_m, nan=0.0)
-    vel = to_world @ np.nan_to_num(state.vel_ned_mps - sp.vel_ff_ned_mps, nan=0.0)
-    rate = _FLU @ _RAPTOR_BODY.T @ state.rate_frd_radps
+    att = to_world @ quat_to_dcm(state.quat) @ _PRESENTED_FLU
+    pos = to_world @ _nan_to_zero(state.pos_ned_m - sp.pos_ned_m)
+    vel = to_world @ _nan_to_zero(state.vel_ned_mps - sp.vel_ff_ned_mps)
+    rate = _FRD_TO_PRESENTED_FLU @ state.rate_frd_radps
     return np.concatenate((pos, att.ravel(), vel, rate))
 
 
