@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 import flightstack
 
@@ -110,6 +111,15 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("policy", metavar="POLICY", help="policy file (.pt, flightstack-policy/1), or raptor for the RAPTOR foundation policy")
     e.add_argument("--to", required=True, choices=EXPORT_TARGETS, help="target format")
     e.add_argument("out", metavar="OUT", help="output file; for c the stem of OUT.h and OUT.c")
+    c = sub.add_parser("corpus", help="fly the PID stack through seeded scenarios in the SITL, one log per flight")
+    c.add_argument("--out", required=True, type=Path, help="folder for the flights' log folders and corpus.json")
+    c.add_argument("--flights", type=int, default=10, help="number of flights (default 10)")
+    c.add_argument("--seed", type=int, default=0, help="corpus seed: scenarios and every noise source")
+    c.add_argument("--duration", type=float, default=20.0, help="sim seconds per flight (default 20)")
+    d = sub.add_parser("dataset", help="build a training dataset (one Parquet file) from flight logs and tlogs")
+    d.add_argument("logs", metavar="LOGS", nargs="+", type=Path,
+                   help="flightstack log folders (or a folder of them, e.g. a corpus) and/or MAVLink .tlog files")
+    d.add_argument("--out", required=True, type=Path, help="the Parquet file to write")
     return parser
 
 
@@ -119,6 +129,12 @@ def main(argv: list[str] | None = None) -> int:
         return _run_sitl(args)
     if args.command == "export":
         return _run_export(args)
+    if args.command == "corpus":
+        from sitl.corpus import run_corpus
+        return run_corpus(args)
+    if args.command == "dataset":
+        from flightstack.learning.dataset import run_dataset
+        return run_dataset(args)
     return 2
 
 
