@@ -16,7 +16,7 @@ from scenario import make_sim
 from flightstack.cli import build_parser
 from flightstack.frames import GRAVITY_MPS2
 from flightstack.learning.dataset import DatasetError, build_dataset, load_dataset, run_dataset
-from flightstack.learning.tlog_import import IMU, MODE, MOTORS, POS_VEL, QUAT, RATE
+from flightstack.learning.tlog_import import IMU, MODE, MOTORS, POS_VEL, QUAT, RATE, SETPOINT
 from flightstack.logs.flight_log import FLIGHT_FILE, read_flight_log
 from flightstack.mavlink.streams import DEFAULT_RATES_HZ
 from flightstack.mavlink.tlog import TLOG_FILE, TlogWriter
@@ -122,7 +122,8 @@ def _fresh_times(t_s: np.ndarray, msg_id: int) -> np.ndarray:
 def test_tlog_agrees_with_the_flight_log(logs, tmp_path):
     """Flight b's tlog and its flight log in one dataset, the tlog's rows against the log's at the time each
     held message was sent. Bounds: float32 fields to 1e-6 relative; RAW_IMU's integer mrad/s and milli-g to
-    half a unit; SERVO_OUTPUT_RAW's whole microseconds of PWM to half of 1/1000; mode and armed exactly."""
+    half a unit; SERVO_OUTPUT_RAW's whole microseconds of PWM to half of 1/1000; mode and armed exactly; the setpoints
+    of POSITION_TARGET_LOCAL_NED (float32) where the position controller flew, an axis without one NaN in both."""
     ds = load_dataset(build_dataset([logs["b"], logs["b"] / TLOG_FILE], tmp_path / "d.parquet").path)
     from_log, from_tlog = ds.flight_slices()
     assert [f["kind"] for f in ds.flights] == ["flightstack-log", "tlog"] and not ds.flights[1]["truncated"]
@@ -142,6 +143,14 @@ def test_tlog_agrees_with_the_flight_log(logs, tmp_path):
             expected = ds.column(name)[from_log][rows]
             got = ds.column(name)[from_tlog]
             assert np.all(np.abs(got - expected) <= rel * np.abs(expected) + quantum + 1e-9), name
+    rows = np.searchsorted(log_t_s, _fresh_times(t_s, m.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED) - 1e-9)
+    flown = np.isfinite(ds.column("sp_pos_d_m")[from_log][rows])         # the position controller ran
+    assert flown.sum() >= 20
+    for name in SETPOINT:                                                # POSITION_TARGET_LOCAL_NED
+        expected, got = ds.column(name)[from_log][rows][flown], ds.column(name)[from_tlog][flown]
+        assert np.all(np.isnan(got) == np.isnan(expected)), name
+        ok = np.isnan(expected) | (np.abs(got - expected) <= 1e-6 * np.abs(expected) + 1e-9)
+        assert np.all(ok), name
     log_mode, log_motor = ds.column("mode")[from_log], ds.column("motor_0")[from_log]
     assert set(log_mode) == {0.0, 4.0} and ds.column("armed")[from_log].max() == 1.0    # both seen
     assert np.ptp(log_motor) > 0.3                                                       # motors moved

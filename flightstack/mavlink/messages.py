@@ -51,7 +51,15 @@ NN_COMPONENT_ID = 25
 
 _MOTORS = slice(TRACE_COLUMNS.index("motor_0"), TRACE_COLUMNS.index("motor_3") + 1)
 _SP_POS = slice(TRACE_COLUMNS.index("sp_pos_n_m"), TRACE_COLUMNS.index("sp_pos_d_m") + 1)
+_SP_VEL = slice(TRACE_COLUMNS.index("sp_vel_n_mps"), TRACE_COLUMNS.index("sp_vel_d_mps") + 1)
 _SP_ATT = slice(TRACE_COLUMNS.index("sp_att_qx"), TRACE_COLUMNS.index("sp_att_qw") + 1)
+#: POSITION_TARGET_LOCAL_NED type_mask bits of the position and velocity axes, and of what we never send
+_TARGET_POS_IGNORE = (m.POSITION_TARGET_TYPEMASK_X_IGNORE, m.POSITION_TARGET_TYPEMASK_Y_IGNORE,
+                      m.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+_TARGET_VEL_IGNORE = (m.POSITION_TARGET_TYPEMASK_VX_IGNORE, m.POSITION_TARGET_TYPEMASK_VY_IGNORE,
+                      m.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+_TARGET_ALWAYS_IGNORED = (m.POSITION_TARGET_TYPEMASK_AX_IGNORE | m.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                          | m.POSITION_TARGET_TYPEMASK_AZ_IGNORE | m.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 _SP_THRUST = TRACE_COLUMNS.index("sp_thrust")
 
 
@@ -173,6 +181,7 @@ class Telemetry:
             m.MAVLINK_MSG_ID_SCALED_PRESSURE: self.scaled_pressure,
             m.MAVLINK_MSG_ID_EKF_STATUS_REPORT: self.ekf_status_report,
             m.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: self.nav_controller_output,
+            m.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self.position_target_local_ned,
             m.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
             m.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
             m.MAVLINK_MSG_ID_NAMED_VALUE_INT: self.nn_active,
@@ -304,6 +313,26 @@ class Telemetry:
         x, y, z = s.pos_ned_m
         vx, vy, vz = s.vel_ned_mps
         return m.MAVLink_local_position_ned_message(self._boot_ms(), x, y, z, vx, vy, vz)
+
+    def position_target_local_ned(self) -> m.MAVLink_message | None:
+        """The position controller's setpoint (as PX4 streams it): position and velocity feed-forward in
+        LOCAL_POSITION_NED's frame, axes without a setpoint masked; yaw from the attitude setpoint.
+        None while no loop above the attitude loop runs."""
+        tr = self.ap.trace
+        pos, vel, q_sp = tr[_SP_POS], tr[_SP_VEL], tr[_SP_ATT]
+        if not (np.isfinite(pos).any() or np.isfinite(vel).any()):
+            return None
+        mask = _TARGET_ALWAYS_IGNORED
+        for value, bit in zip((*pos, *vel), (*_TARGET_POS_IGNORE, *_TARGET_VEL_IGNORE)):
+            if not math.isfinite(value):
+                mask |= bit
+        if np.all(np.isfinite(q_sp)):
+            yaw = quat_to_euler(q_sp)[2]
+        else:
+            yaw, mask = 0.0, mask | m.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+        x, y, z, vx, vy, vz = (float(v) if math.isfinite(v) else 0.0 for v in (*pos, *vel))
+        return m.MAVLink_position_target_local_ned_message(self._boot_ms(), m.MAV_FRAME_LOCAL_NED, mask, x, y, z,
+                                                           vx, vy, vz, 0.0, 0.0, 0.0, yaw, 0.0)
 
     def gps_raw_int(self) -> m.MAVLink_message:
         g = self.gps
