@@ -1,5 +1,6 @@
 """``flightstack`` command line. The one place where the autopilot and the simulator are composed:
-``sitl`` is imported only when a SITL subcommand runs."""
+``sitl`` is imported only when a subcommand that flies or reads the simulator runs (``sitl``, ``corpus``,
+``evaluate``, and ``sysid`` for the MJCF's figures it prints beside the identified ones)."""
 
 from __future__ import annotations
 
@@ -116,6 +117,17 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--flights", type=int, default=10, help="number of flights (default 10)")
     c.add_argument("--seed", type=int, default=0, help="corpus seed: scenarios and every noise source")
     c.add_argument("--duration", type=float, default=20.0, help="sim seconds per flight (default 20)")
+    y = sub.add_parser("sysid", help="identify the quadrotor model from flight logs or a dataset")
+    y.add_argument("sources", metavar="DATASET_OR_LOGS", nargs="+", type=Path,
+                   help="dataset files (flightstack dataset) and/or flight log folders (or folders of them); "
+                        "wind-free flights")
+    y.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the figures as JSON")
+    y.add_argument("--mass-kg", type=float, default=None,
+                   help="the vehicle's weighed mass (default: the MJCF's)")
+    y.add_argument("--max-rotor-speed-radps", type=float, default=None,
+                   help="top rotor speed, command 1 (default: the MJCF's)")
+    y.add_argument("--arm-m", type=float, default=None,
+                   help="arm length (default: the log's FRAME_ARM_M parameter, else the MJCF's)")
     d = sub.add_parser("dataset", help="build a training dataset (one Parquet file) from flight logs and tlogs")
     d.add_argument("logs", metavar="LOGS", nargs="+", type=Path,
                    help="flightstack log folders (or a folder of them, e.g. a corpus) and/or MAVLink .tlog files")
@@ -132,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "corpus":
         from sitl.corpus import run_corpus
         return run_corpus(args)
+    if args.command == "sysid":
+        return _run_sysid(args)
     if args.command == "dataset":
         from flightstack.learning.dataset import run_dataset
         return run_dataset(args)
@@ -141,6 +155,12 @@ def main(argv: list[str] | None = None) -> int:
 def _run_sitl(args: argparse.Namespace) -> int:
     from sitl.frontend import run_sitl        # the only import of the simulator from the autopilot package
     return run_sitl(args)
+
+
+def _run_sysid(args: argparse.Namespace) -> int:
+    from flightstack.learning.sysid_cli import run_sysid
+    from sitl.quad_mujoco import QuadMujoco     # the MJCF's figures, printed beside the identified ones
+    return run_sysid(args, QuadMujoco().params.quad_model())
 
 
 def _run_export(args: argparse.Namespace) -> int:

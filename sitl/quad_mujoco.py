@@ -142,7 +142,8 @@ class HummingbirdParams:
                          thrust_coeff=self.thrust_coeff, moment_coeff_m=self.moment_coeff_m,
                          max_rotor_speed_radps=self.max_rotor_speed_radps, motor_tau_up_s=self.motor_tau_up_s,
                          motor_tau_down_s=self.motor_tau_down_s, rotor_drag_coeff=self.rotor_drag_coeff,
-                         gravity_mps2=self.gravity_mps2)
+                         gravity_mps2=self.gravity_mps2, rolling_moment_coeff=self.rolling_moment_coeff,
+                         fuselage_drag_kgpm=0.5 * self.air_density_kgpm3 * self.fuselage_cda_m2)
 
 
 def _subtree_inertia(model: mujoco.MjModel, root: int) -> tuple[float, float, float]:

@@ -5,8 +5,9 @@ Plus frame in body FRD (rotor 0 front, 1 right, 2 back, 3 left; 0 and 2 spin CCW
 layout of :mod:`flightstack.control.mixer`. A motor command ``u ∈ [0, 1]`` is the rotor's speed as a
 fraction of ``max_rotor_speed_radps``; the rotor speed follows it through a first-order lag
 (``motor_tau_up_s`` spinning up, ``motor_tau_down_s`` down); each rotor gives thrust ``k_f ω²`` along
-body −z and reaction torque ``k_m k_f ω²`` opposite to its spin; rotor drag ``−c_d Σ|ω| v⊥`` acts on the
-air-relative body velocity perpendicular to the rotor axis.
+body −z and reaction torque ``k_m k_f ω²`` opposite to its spin; rotor drag ``−c_d Σ|ω| v⊥`` and rolling
+moment ``−c_rm Σ|ω| v⊥`` act on the air-relative body velocity perpendicular to the rotor axis, fuselage drag
+``−½ρC_dA |v| v`` on the whole of it.
 
 The autopilot never needs this (it flies on its parameters); it lives here, free of the simulator, so
 that identification from a real vehicle's logs gives the same object.
@@ -31,6 +32,8 @@ class QuadModel:
     motor_tau_down_s: float
     rotor_drag_coeff: float                         # c_d, N s²/(rad m)
     gravity_mps2: float = 9.80665
+    rolling_moment_coeff: float = 0.0               # c_rm, N s²/rad
+    fuselage_drag_kgpm: float = 0.0                 # ½ ρ C_d A, kg/m
 
     @property
     def thrust_to_mass_mps2(self) -> float:
