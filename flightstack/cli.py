@@ -13,6 +13,7 @@ import flightstack
 
 VEHICLES = ("quad",)
 EXPORT_TARGETS = ("torchscript", "onnx", "c")     # flightstack.policy.export.TARGETS, without importing torch
+EVALUATE_CONTROLLERS = ("policy", "pid", "raptor")   # sitl.evaluate.CONTROLLERS, without importing the simulator
 
 
 def _home(text: str) -> tuple[float, float, float]:
@@ -53,6 +54,24 @@ def _positive(text: str) -> float:
     if value == 0:
         raise argparse.ArgumentTypeError("must be greater than 0")
     return value
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError("must be at least 1")
+    return value
+
+
+def _controllers(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names or len(set(names)) != len(names) or any(n not in EVALUATE_CONTROLLERS for n in names):
+        raise argparse.ArgumentTypeError(
+            f"expected a comma list of distinct {', '.join(EVALUATE_CONTROLLERS)}, got {text!r}")
+    return names
 
 
 def _span(text: str) -> str:
@@ -128,6 +147,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="top rotor speed, command 1 (default: the MJCF's)")
     y.add_argument("--arm-m", type=float, default=None,
                    help="arm length (default: the log's FRAME_ARM_M parameter, else the MJCF's)")
+    v = sub.add_parser("evaluate", help="fly a seeded scenario suite in the SITL: a policy, PID and RAPTOR side by side")
+    v.add_argument("policy", nargs="?", default=None, metavar="POLICY",
+                   help="policy file (.pt, flightstack-policy/1), or raptor; needed when --controllers has policy")
+    v.add_argument("--controllers", type=_controllers, default=list(EVALUATE_CONTROLLERS), metavar="LIST",
+                   help="comma list of policy, pid, raptor (default all three)")
+    v.add_argument("--out", default="evaluation", metavar="DIR",
+                   help="folder for summary.csv, throws.csv, evaluation.png")
+    v.add_argument("--seed", type=int, default=1, help="first seed of the suite (flights and throws)")
+    v.add_argument("--throws", type=_count, default=None, metavar="N",
+                   help="random throws per controller (default 100, --quick 2)")
+    v.add_argument("--quick", action="store_true", help="a tiny suite: one seed, short hovers, few throws")
+    v.add_argument("--workers", type=_count, default=1, help="flights run in parallel processes")
     d = sub.add_parser("dataset", help="build a training dataset (one Parquet file) from flight logs and tlogs")
     d.add_argument("logs", metavar="LOGS", nargs="+", type=Path,
                    help="flightstack log folders (or a folder of them, e.g. a corpus) and/or MAVLink .tlog files")
@@ -144,6 +175,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "corpus":
         from sitl.corpus import run_corpus
         return run_corpus(args)
+    if args.command == "evaluate":
+        from sitl.evaluate import run_evaluate
+        return run_evaluate(args)
     if args.command == "sysid":
         return _run_sysid(args)
     if args.command == "dataset":
