@@ -135,11 +135,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", required=True, type=Path, help="folder for the flights' log folders and corpus.json")
     c.add_argument("--flights", type=int, default=10, help="number of flights (default 10)")
     c.add_argument("--seed", type=int, default=0, help="corpus seed: scenarios and every noise source")
-    c.add_argument("--duration", type=float, default=20.0, help="sim seconds per flight (default 20)")
+    c.add_argument("--duration", type=float, default=20.0,
+                   help="sim seconds per flight (default 20; identification flights, every 4th from the first, "
+                        "fly their whole ~30 s manoeuvre)")
     y = sub.add_parser("sysid", help="identify the quadrotor model from flight logs or a dataset")
     y.add_argument("sources", metavar="DATASET_OR_LOGS", nargs="+", type=Path,
                    help="dataset files (flightstack dataset) and/or flight log folders (or folders of them); "
-                        "wind-free flights")
+                        "flights in wind are skipped and spans with 'Disturbance:' events left out")
     y.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the figures as JSON")
     y.add_argument("--mass-kg", type=float, default=None,
                    help="the vehicle's weighed mass (default: the MJCF's)")

@@ -5,11 +5,17 @@ Each flight is a full :class:`~sitl.simulation.Simulation` (MuJoCo, sensors, EKF
 waits for the filter, takes off in GUIDED to a drawn height and then flies one manoeuvre until
 ``duration_s`` of sim time:
 
+* ``sysid``: the identification manoeuvre of :mod:`sitl.excitation` (steps with yaw turns and climbs,
+  then rolling/pitching while yawing with varying thrust) from ``SYSID_HEIGHT_M``, in still air, with no
+  throw or payload: the flights ``flightstack sysid`` identifies the vehicle from. Every
+  ``SYSID_EVERY``-th flight is one, starting with the first (flight 0, 4, 8, ...), whatever the seed. It
+  flies the whole manoeuvre even when that takes longer than ``duration_s`` (about 30 s of sim time);
 * ``steps``: position steps of random size (0.5–4 m horizontally, up to ±1 m vertically) and direction,
   each held 2–4 s;
 * ``circuit``: a 3–5 waypoint polygon of radius 2–5 m around the takeoff point, a leg every 2.5–4 s.
 
-On top, each drawn independently from the flight's seed:
+The other flights draw ``steps`` or ``circuit`` and, on top, each drawn independently from the flight's
+seed:
 
 * ``wind``: steady wind of 0–6 m/s from any direction with gusts of 0–2 m/s (1σ);
 * ``throws``: 1–2 physical throws: a wrench applied to the vehicle's body for ``THROW_S`` through MuJoCo's
@@ -23,9 +29,12 @@ On top, each drawn independently from the flight's seed:
   hover-thrust learning and integrators take it up, which is what the logs are for.
 
 Everything is applied from outside the simulator, through ``sim.vehicle.model`` / ``sim.vehicle.data``
-and ``sim.step_hooks``. ``corpus.json`` in ``out_dir`` lists each flight's folder, seed and scenario
-(event times in sim seconds), so that the disturbances can be found in the logs. MuJoCo and the
-simulator are imported inside the functions, so the CLI registers ``corpus`` without loading them.
+and ``sim.step_hooks``. Each throw and the payload is also logged as it happens, as a ``Disturbance:``
+event in the flight log's events (:mod:`flightstack.logs.disturbances`: a throw with its span, the
+payload as lasting), and the wind is in the log's run metadata, so the logs alone say which spans the
+rigid-body physics does not explain. ``corpus.json`` in ``out_dir`` lists each flight's folder, seed and
+scenario (event times in sim seconds). MuJoCo and the simulator are imported inside the functions, so
+the CLI registers ``corpus`` without loading them.
 """
 
 from __future__ import annotations
@@ -40,6 +49,8 @@ from pathlib import Path
 
 import numpy as np
 
+from flightstack.logs.disturbances import SEVERITY, payload_text, throw_text
+
 CORPUS_FILE = "corpus.json"
 BASE_BODY = "base"                 # the Hummingbird MJCF's free body (models/hummingbird/hummingbird.xml)
 THROW_S = 0.05                     # how long a throw's wrench is applied
@@ -47,7 +58,12 @@ MAX_THROW_DV_MPS = 2.0             # norms; the issue's throws are up to 2 m/s a
 MAX_THROW_DW_RADPS = 3.5
 EVENTS_FROM_S = 6.5                # throws and payload wait for the climb (≤ 6 m at ~1.5 m/s after ~2.2 s of alignment)
 CONVERGE_TIMEOUT_S = 15.0
-MANOEUVRES = ("steps", "circuit")
+MANOEUVRES = ("steps", "circuit")  # what the other flights draw from
+SYSID = "sysid"
+SYSID_EVERY = 4                    # flights 0, 4, 8, ... are identification flights
+SYSID_HEIGHT_M = 5.0               # the manoeuvre's lowest step is 1.5 m below it
+SYSID_CLIMB_TIMEOUT_S = 10.0
+SYSID_SETTLE_S = 0.5
 
 
 @dataclass
@@ -111,6 +127,11 @@ def draw_scenario(rng: np.random.Generator, duration_s: float, mass_kg: float, i
     return s
 
 
+def sysid_scenario() -> Scenario:
+    """An identification flight: the :mod:`sitl.excitation` manoeuvre in still air, undisturbed."""
+    return Scenario(SYSID, SYSID_HEIGHT_M, [], [])
+
+
 def _random_vector(rng: np.random.Generator, max_norm: float) -> np.ndarray:
     """A vector of uniformly random direction and a norm between half and all of ``max_norm``."""
     v = rng.normal(size=3)
@@ -123,6 +144,7 @@ class Disturbances:
     def __init__(self, sim, scenario: Scenario):
         import mujoco
         self.model, self.data = sim.vehicle.model, sim.vehicle.data
+        self.mass_kg, self.inertia_kgm2 = sim.vehicle.params.mass_kg, np.array(sim.vehicle.params.inertia_kgm2)
         self.base = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
         self.throws = sorted(scenario.throws, key=lambda t: t.t_s)
         self.payload_kg, self.payload_t_s = scenario.payload_kg, scenario.payload_t_s
@@ -137,9 +159,19 @@ class Disturbances:
             throw = self.throws.pop(0)
             self.data.xfrc_applied[self.base] = self._world_wrench(throw)
             self._active_until_s = t_s + THROW_S
+            dv_mps = np.linalg.norm(throw.force_ned_n) * THROW_S / self.mass_kg
+            dw_radps = np.linalg.norm(np.array(throw.torque_frd_nm) / self.inertia_kgm2) * THROW_S
+            self._event(sim, throw_text(THROW_S, dv_mps, dw_radps))
         if self.payload_t_s is not None and t_s >= self.payload_t_s:
             self.model.body_mass[self.base] += self.payload_kg
             self.payload_t_s = None
+            self._event(sim, payload_text(self.payload_kg))
+
+    @staticmethod
+    def _event(sim, text: str) -> None:
+        """Log at the time of the step it first acts on."""
+        if sim.log is not None:
+            sim.log.event(sim.t_us, SEVERITY, text)
 
     def _world_wrench(self, throw: Throw) -> np.ndarray:
         """MuJoCo's world frame is x north, y west, z up; its body frame FLU: NED/FRD → both by diag(1, −1, −1)."""
@@ -149,22 +181,30 @@ class Disturbances:
 
 
 def fly_flight(folder: Path, seed: int, scenario: Scenario, duration_s: float) -> float:
-    """Fly one scenario, logging to ``folder``; returns the sim seconds flown."""
+    """Fly one scenario, logging to ``folder``; returns the sim seconds flown (an identification flight
+    flies its whole manoeuvre, even past ``duration_s``)."""
+    from sitl.excitation import excite
     from sitl.simulation import SimConfig, Simulation, WindConfig
     wind = WindConfig(scenario.wind_mps, scenario.wind_from_deg, scenario.gust_mps)
+    sysid = scenario.manoeuvre == SYSID
     with Simulation(SimConfig(seed=seed, speedup=0, wind=wind, log_dir=folder)) as sim:
         sim.step_hooks.append(Disturbances(sim, scenario))
         ap = sim.autopilot
         left = lambda: duration_s - sim.time_s         # noqa: E731
         if not sim.wait_until(lambda: ap.estimator.converged and not ap.prearm_failures(),
-                              min(CONVERGE_TIMEOUT_S, duration_s)):
+                              CONVERGE_TIMEOUT_S if sysid else min(CONVERGE_TIMEOUT_S, duration_s)):
             return sim.time_s
         for result in (sim.set_mode("GUIDED"), sim.arm(), sim.takeoff(scenario.height_m)):
             if not result.ok:
                 raise RuntimeError(f"corpus flight {folder}: {result.reason}")
         origin = ap.state.pos_ned_m.copy()
         origin[2] = ap.home_ned_m[2] - scenario.height_m
-        sim.wait_until(lambda: ap.state.pos_ned_m[2] < origin[2] + 0.3, max(0.0, left()))
+        if sysid:
+            sim.wait_until(lambda: abs(ap.state.pos_ned_m[2] - origin[2]) < 0.2, SYSID_CLIMB_TIMEOUT_S)
+            sim.run_for(SYSID_SETTLE_S)
+            excite(sim)
+        else:
+            sim.wait_until(lambda: ap.state.pos_ned_m[2] < origin[2] + 0.3, max(0.0, left()))
         for target, hold_s in zip(scenario.targets_ned_m, scenario.hold_s):
             if left() <= 0:
                 break
@@ -184,13 +224,15 @@ def vehicle_params():
 
 
 def plan_corpus(flights: int, seed: int, duration_s: float) -> list[tuple[int, Scenario]]:
-    """Each flight's simulation seed and scenario, drawn from ``seed`` (nothing is flown)."""
+    """Each flight's simulation seed and scenario, drawn from ``seed`` (nothing is flown); flight ``i`` is an
+    identification flight when ``i % SYSID_EVERY == 0``, the others' draws do not depend on that."""
     params = vehicle_params()
     plan = []
-    for child in np.random.SeedSequence(seed).spawn(flights):
+    for i, child in enumerate(np.random.SeedSequence(seed).spawn(flights)):
         rng = np.random.default_rng(child)
         flight_seed = int(rng.integers(2**31))
-        plan.append((flight_seed, draw_scenario(rng, duration_s, params.mass_kg, np.array(params.inertia_kgm2))))
+        plan.append((flight_seed, sysid_scenario() if i % SYSID_EVERY == 0 else
+                     draw_scenario(rng, duration_s, params.mass_kg, np.array(params.inertia_kgm2))))
     return plan
 
 

@@ -1,30 +1,28 @@
 """System identification from SITL logs: every figure within 10 % of the MJCF's, from logged motor
 commands, IMU and estimate alone (truth columns refused); a clearly worse fit on wrong data; figures the
-flights do not determine flagged; the CLI; and the identified model (plus a learned residual) replayed
+flights do not determine flagged; the CLI on a mixed corpus (wind and disturbed spans left out); and the
+identified model (plus a learned residual) replayed
 open loop against MuJoCo's truth."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 
 import numpy as np
 import pytest
 import torch
-from scenario import fly_to_hover
 
 from flightstack.cli import build_parser, main as cli_main
-from flightstack.frames import quat_from_euler, quat_to_euler
 from flightstack.learning.batched_quad import BatchedQuad
 from flightstack.learning.dataset import build_dataset
 from flightstack.learning.randomisation import Randomisation
 from flightstack.learning.residual_dynamics import open_loop, residual_samples, train_residual
 from flightstack.learning.sysid import KnownFigures, SysidData, identify, motor_lag
-from flightstack.learning.sysid_cli import POORLY_DETERMINED, read_sources, run_sysid
+from flightstack.learning.sysid_cli import POORLY_DETERMINED, read_sources, rigid_body_flights, run_sysid
 from flightstack.logs.flight_log import read_flight_log
+from sitl.corpus import THROW_S, generate_corpus, plan_corpus
 from sitl.quad_mujoco import QuadMujoco
-from sitl.simulation import SimConfig, Simulation
 
 TOLERANCE = 0.10
 HORIZON_STEPS = 400             # 1 s open loop
@@ -32,35 +30,21 @@ REFERENCE = QuadMujoco().params.quad_model()
 KNOWN = KnownFigures(REFERENCE.mass_kg, REFERENCE.arm_length_m, REFERENCE.max_rotor_speed_radps)
 
 
-def _excite(sim: Simulation) -> None:
-    """Position steps with yaw turns and climbs, then rolling/pitching while yawing with varying thrust."""
-    ap = sim.autopilot
-    home = ap.state.pos_ned_m.copy()
-    for dn, de, dd, yaw in ((4, 0, 0, 1.5), (0, 0, -2, 0.0), (0, 4, 0, -1.5), (0, 0, 1.5, 0.5),
-                            (-3, 2, -1, 2.5), (0, 0, 0, 0.0)):
-        assert ap.goto(home + np.array([dn, de, dd], float), 3.0, yaw).ok
-        sim.run_for(2.5)
-    hover = ap.hover.value
-    for i in range(round(7.0 / (sim.dt_us * 1e-6))):
-        t = i * sim.dt_us * 1e-6
-        roll = math.radians(20) * math.sin(2 * math.pi * 0.9 * t)
-        pitch = math.radians(20) * math.sin(2 * math.pi * 1.3 * t + 1.0)
-        thrust = hover / (math.cos(roll) * math.cos(pitch)) * (1 + 0.25 * math.sin(2 * math.pi * 0.7 * t))
-        yaw = quat_to_euler(ap.state.quat)[2]
-        assert ap.set_attitude_target(quat_from_euler(roll, pitch, yaw), thrust, 1.5).ok
-        sim.step()
-    assert ap.goto(ap.state.pos_ned_m.copy()).ok
-    sim.run_for(2.0)
+SEED = 237                      # flight 0 identifies; flight 1 calm, two throws then a payload; flight 2 in wind
 
 
 @pytest.fixture(scope="module")
-def log_dir(tmp_path_factory):
-    """One 30 s wind-free SITL flight (takeoff, 23 s of excitation), logged."""
-    folder = tmp_path_factory.mktemp("sysid") / "flight"
-    with Simulation(SimConfig(seed=11, speedup=0, log_dir=folder)) as sim:
-        fly_to_hover(sim, height_m=5.0, settle_s=0.5)
-        _excite(sim)
-    return folder
+def corpus_dir(tmp_path_factory):
+    """A three-flight corpus of 30 s flights: the identification manoeuvre, a disturbed one, one in wind."""
+    root = tmp_path_factory.mktemp("sysid") / "corpus"
+    generate_corpus(root, 3, SEED, 30.0)
+    return root
+
+
+@pytest.fixture(scope="module")
+def log_dir(corpus_dir):
+    """The identification flight: wind-free, takeoff to 5 m, 24 s of the excitation manoeuvre."""
+    return corpus_dir / "flight_000"
 
 
 def _columns_without_truth(log):
@@ -122,24 +106,45 @@ def test_without_yaw_motion_inertia_zz_and_k_m_are_flagged_not_guessed(identifie
     assert m.inertia_kgm2[0] == pytest.approx(REFERENCE.inertia_kgm2[0], rel=TOLERANCE)
 
 
-def test_cli_reads_logs_and_dataset_prints_the_table_and_writes_json(log_dir, tmp_path, capsys):
-    dataset = tmp_path / "flights.parquet"
-    build_dataset([log_dir], dataset)
-    assert len(read_sources([dataset])[0]) == 1
-    parser = build_parser()
+def test_cli_on_a_mixed_corpus_dataset_fits_only_what_the_rigid_body_model_holds(corpus_dir, tmp_path, capsys):
+    """``flightstack sysid`` on a whole corpus's dataset: the flight in wind skipped (run metadata), the
+    disturbed flight's throws and payload left out (its ``Disturbance:`` events, carried by the dataset),
+    each said on stderr, and every figure within 10 % of the MJCF's; fitting all of it instead is far off."""
+    plan = [s for _, s in plan_corpus(3, SEED, 30.0)]                  # what this test relies on
+    assert plan[0].manoeuvre == "sysid" and plan[1].wind_mps == 0 < plan[2].wind_mps
+    assert len(plan[1].throws) == 2 and all(t.t_s < plan[1].payload_t_s for t in plan[1].throws)
+    dataset = tmp_path / "corpus.parquet"
+    build_dataset([corpus_dir], dataset)
     out = tmp_path / "sysid.json"
     assert cli_main(["sysid", str(dataset), "--json", str(out)]) == 0      # beside the MJCF's figures
-    table = capsys.readouterr().out
-    assert "inertia_zz_kgm2" in table and "MJCF" in table and "(given)" in table
+    printed = capsys.readouterr()
+    assert "2 of 3 flights" in printed.out and "inertia_zz_kgm2" in printed.out and "(given)" in printed.out
+    err = printed.err.splitlines()
+    assert [line for line in err if "flight_002" in line] == [
+        f"flightstack sysid: skipped {dataset} ({corpus_dir / 'flight_002'}): flown in wind "
+        f"({plan[2].wind_mps:.1f} m/s, gusts {plan[2].gust_mps:.1f} m/s); the fit needs still air"]
+    left_out = [line.split("left out ", 1)[1] for line in err if "flight_001" in line]
+    expected = [f"{t.t_s - 0.5:.2f} s to {t.t_s + THROW_S + 0.5:.2f} s: Disturbance: throw" for t in plan[1].throws]
+    expected.append(f"{plan[1].payload_t_s - 0.5:.2f} s to the end: Disturbance: payload")
+    assert len(left_out) == 3 and all(line.startswith(e) for line, e in zip(left_out, expected)), (left_out, expected)
+    assert not any("flight_000" in line for line in err)
     doc = json.loads(out.read_text())
+    assert doc["flights_used"] == [f"{dataset} ({corpus_dir / f})" for f in ("flight_000", "flight_001")]
     identified = [f for f in doc["figures"] if f["kind"] == "identified" and f["reference"] is not None
                   and not f["name"].startswith("fuselage_drag")]    # beyond the issue's list; flagged in hover
     assert len(identified) == 11           # the issue's figures, and the rolling moment the CLI compares too
     assert any(f["name"].startswith("fuselage_drag") and f["reference"] for f in doc["figures"])
     assert all(f["rel_std_err"] is None or f["rel_std_err"] < POORLY_DETERMINED for f in identified), identified
     assert all(abs(f["error_pct"]) <= 100 * TOLERANCE for f in identified), identified
+    # the log folders themselves give the same selection
+    from_logs, _, _ = rigid_body_flights(read_sources([corpus_dir]))
+    from_dataset, _, _ = rigid_body_flights(read_sources([dataset]))
+    assert [f.airborne.tolist() for f in from_logs] == [f.airborne.tolist() for f in from_dataset]
+    everything = identify([s.data for s in read_sources([dataset])], KNOWN)     # no skipping: wrong
+    errors = _errors(everything.model())
+    assert max(abs(e) for e in errors.values()) > 2 * TOLERANCE, errors
     assert cli_main(["sysid", str(tmp_path / "missing")]) == 2
-    assert run_sysid(parser.parse_args(["sysid", str(log_dir)]), None) == 2      # no mass to take
+    assert run_sysid(build_parser().parse_args(["sysid", str(corpus_dir / "flight_000")]), None) == 2   # no mass
     assert "mass_kg must be given" in capsys.readouterr().err
 
 

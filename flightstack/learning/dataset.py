@@ -9,13 +9,17 @@ in time order; a flight-log source's values are copied bit for bit. The schema m
 
     {"format": "flightstack-dataset/1",
      "flights": [{"source": str, "kind": "flightstack-log" | "tlog", "run": {...}, "rate_hz": float,
-                  "rows": int, "truncated": bool}, ...]}
+                  "rows": int, "truncated": bool, "events": [{"t_us": int, "severity": int, "text": str}]},
+                 ...]}
 
-``run`` is the log's run metadata (seed, vehicle parameters ``params``, physics_dt_us, ...; ``{}`` for a
-tlog). A killed or cut log contributes its intact rows and is reported as truncated; a source with no
-intact rows is reported and left out. A source that cannot be read raises :class:`DatasetError` naming
-it, before anything is written; the file is written to a temporary name and renamed, so ``out`` is either
-the whole new dataset or untouched. PX4 ULog is not read (no real ULog to test against).
+``run`` is the log's run metadata (seed, vehicle parameters ``params``, physics_dt_us, wind, ...; ``{}``
+for a tlog). ``events`` is the log's events stream (mode changes, arming, failsafes, and the
+``Disturbance:`` events of :mod:`flightstack.logs.disturbances` that ``flightstack sysid`` leaves out),
+``t_us`` on the same clock as ``t_s``; ``[]`` for a tlog. A killed or cut log contributes its intact rows
+and is reported as truncated; a source with no intact rows is reported and left out. A source that cannot
+be read raises :class:`DatasetError` naming it, before anything is written; the file is written to a
+temporary name and renamed, so ``out`` is either the whole new dataset or untouched. PX4 ULog is not
+read (no real ULog to test against).
 
 ``load_dataset(path)`` gives a :class:`Dataset` with ``.table``, ``.flights``, ``.column(name)`` and
 ``.flight_slices()``.
@@ -56,6 +60,7 @@ class FlightData:
     run: dict
     rate_hz: float
     truncated: bool
+    events: list[dict]
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,14 +124,14 @@ def read_source(source: str | os.PathLike) -> FlightData:
         if TIME_COLUMN not in log.table.column_names:
             raise DatasetError(f"{path}: flight log has no {TIME_COLUMN} column")
         return FlightData(log.table, str(path), "flightstack-log", log.run, _log_rate_hz(log.run, log.table),
-                          log.truncated)
+                          log.truncated, log.events.to_pylist())
     if path.is_file() and path.suffix == TLOG_SUFFIX:
         from flightstack.learning.tlog_import import TlogError, read_tlog
         try:
             tlog = read_tlog(path)
         except TlogError as exc:
             raise DatasetError(str(exc)) from None
-        return FlightData(tlog.table, str(path), "tlog", {}, tlog.rate_hz, tlog.truncated)
+        return FlightData(tlog.table, str(path), "tlog", {}, tlog.rate_hz, tlog.truncated, [])
     if not path.exists():
         raise DatasetError(f"{path}: no such file or folder")
     raise DatasetError(f"{path}: not a flightstack log folder or a MAVLink {TLOG_SUFFIX} file")
@@ -181,7 +186,7 @@ def build_dataset(sources: list[Path], out: Path) -> DatasetSummary:
     tables = [_conform(f.table, columns, i) for i, f in enumerate(kept)]
     meta = {"format": FORMAT, "flights": [
         {"source": f.source, "kind": f.kind, "run": f.run, "rate_hz": f.rate_hz, "rows": f.table.num_rows,
-         "truncated": f.truncated} for f in kept]}
+         "truncated": f.truncated, "events": f.events} for f in kept]}
     schema = tables[0].schema.with_metadata({METADATA_KEY: json.dumps(meta).encode()})
     _write_atomic(out, schema, tables)
     return DatasetSummary(

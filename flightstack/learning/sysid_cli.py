@@ -1,6 +1,11 @@
 """``flightstack sysid``: identify the quadrotor model from flight logs or a dataset and print each figure
 beside a reference model's (the MJCF's, passed in by the CLI front end) with the error in percent.
 
+Only what the rigid-body model holds is fitted (:func:`rigid_body_flights`): a flight whose run metadata
+records wind is skipped, and the span of each ``Disturbance:`` event in a flight's log
+(:mod:`flightstack.logs.disturbances`: a throw, a payload change from then on) is left out, ±0.5 s; each
+skip is said on stderr. A dataset carries the logs' events per flight, so it gives the same selection.
+
 Kept apart from :mod:`flightstack.learning.sysid` so that the command's reading of sources and printing
 stay out of the fitting maths; numpy, scipy and the fit load only when the command runs.
 """
@@ -27,15 +32,24 @@ FLIGHT_FILE = "flight.arrow"
 ARM_PARAM = "FRAME_ARM_M"            # the vehicle's parameter table has the arm length (not the mass)
 
 
-def read_sources(paths: list[Path]) -> tuple[list["SysidData"], list[dict], list[str]]:
+@dataclass(frozen=True)
+class Source:
+    """One flight as read: its identification columns, time column, run metadata and logged events."""
+    name: str
+    data: "SysidData"
+    t_s: "np.ndarray"
+    run: dict
+    events: list[dict]             # {"t_us", "severity", "text"}, as the flight log's events stream
+
+
+def read_sources(paths: list[Path]) -> list[Source]:
     """Flights from each path: a flightstack log folder, a folder of log folders, or a dataset file.
-    Returns the flights, each one's run metadata and name. Raises ValueError (SysidError, FlightLogError,
-    DatasetError) naming the source."""
+    Raises ValueError (SysidError, FlightLogError, DatasetError) naming the source."""
     import numpy as np
 
     from flightstack.learning.sysid import SysidError
     from flightstack.logs.flight_log import read_flight_log
-    flights, runs, names = [], [], []
+    sources = []
     for path in paths:
         if path.is_dir():
             folders = [path] if (path / FLIGHT_FILE).exists() else sorted(
@@ -44,22 +58,22 @@ def read_sources(paths: list[Path]) -> tuple[list["SysidData"], list[dict], list
                 raise SysidError(f"{path}: not a flight log folder and holds none")
             for folder in folders:
                 log = read_flight_log(folder)
+                t_s = log.column("t_s")
                 dt_s = (log.run["physics_dt_us"] * 1e-6 if "physics_dt_us" in log.run
-                        else float(np.median(np.diff(log.column("t_s")))))
-                flights.append(_flight(str(folder), log.column, dt_s))
-                runs.append(log.run)
-                names.append(str(folder))
+                        else float(np.median(np.diff(t_s))))
+                sources.append(Source(str(folder), _flight(str(folder), log.column, dt_s), t_s, log.run,
+                                      log.events.to_pylist()))
         elif path.is_file():
             from flightstack.learning.dataset import load_dataset
             ds = load_dataset(path)
             for info, rows in zip(ds.flights, ds.flight_slices()):
                 name = f"{path} ({info.get('source')})"
-                flights.append(_flight(name, partial(_dataset_column, ds, rows), 1.0 / info["rate_hz"]))
-                runs.append(info.get("run") or {})
-                names.append(name)
+                column = partial(_dataset_column, ds, rows)
+                sources.append(Source(name, _flight(name, column, 1.0 / info["rate_hz"]), column("t_s"),
+                                      info.get("run") or {}, info.get("events") or []))
         else:
             raise SysidError(f"{path}: no such file or folder")
-    return flights, runs, names
+    return sources
 
 
 def _dataset_column(ds, rows: slice, name: str) -> np.ndarray:
@@ -72,6 +86,48 @@ def _flight(name: str, column, dt_s: float) -> "SysidData":
         return SysidData.from_columns(column, dt_s)
     except SysidError as exc:
         raise SysidError(f"{name}: {exc}") from None
+
+
+DISTURBANCE_MARGIN_S = 0.5        # left out either side of a disturbance's span (filter edges, recovery)
+MIN_FLIGHT_S = 1.0                # a flight with less undisturbed airborne time than this is skipped
+
+
+def wind_of(run: dict) -> tuple[float, float] | None:
+    """(steady, gust) wind in m/s from a log's run metadata; None when it does not record any."""
+    wind = run.get("wind")
+    if not isinstance(wind, dict):
+        return None
+    return float(wind.get("speed_mps", 0.0)), float(wind.get("gust_mps", 0.0))
+
+
+def rigid_body_flights(sources: list[Source]) -> tuple[list["SysidData"], list[Source], list[str]]:
+    """What the rigid-body model holds: flights in still air, without the spans of their ``Disturbance:``
+    events (:mod:`flightstack.logs.disturbances`; a lasting one, such as a payload, to the end). Returns
+    the flights to fit, their sources, and one line per flight skipped or span left out, with why."""
+    import dataclasses
+
+    from flightstack.logs.disturbances import disturbances
+    kept, kept_sources, notes = [], [], []
+    for src in sources:
+        wind = wind_of(src.run)
+        if wind is None:
+            notes.append(f"{src.name}: no wind recorded; fitted as if flown in still air")
+        elif wind[0] > 0.0 or wind[1] > 0.0:
+            notes.append(f"skipped {src.name}: flown in wind ({wind[0]:.1f} m/s, gusts {wind[1]:.1f} m/s); "
+                         "the fit needs still air")
+            continue
+        keep = src.data.airborne.copy()
+        for d in disturbances(src.events):
+            start_s, end_s = d.t_s - DISTURBANCE_MARGIN_S, d.t_s + d.span_s + DISTURBANCE_MARGIN_S
+            keep &= (src.t_s < start_s) | (src.t_s > end_s)
+            until = "the end" if d.lasting else f"{end_s:.2f} s"
+            notes.append(f"{src.name}: left out {start_s:.2f} s to {until}: {d.text}")
+        if keep.sum() * src.data.dt_s < MIN_FLIGHT_S:
+            notes.append(f"skipped {src.name}: under {MIN_FLIGHT_S:g} s of undisturbed airborne flight")
+            continue
+        kept.append(dataclasses.replace(src.data, airborne=keep))
+        kept_sources.append(src)
+    return kept, kept_sources, notes
 
 
 POORLY_DETERMINED = 0.03          # relative 1σ above which a figure is flagged as not fixed by the flights
@@ -156,28 +212,30 @@ def _known(args: argparse.Namespace, runs: list[dict], reference: "QuadModel | N
 
 def run_sysid(args: argparse.Namespace, reference: "QuadModel | None" = None, ref_name: str = "MJCF") -> int:
     """Identify, print the table (beside ``reference`` when given), optionally write JSON. 0 ok, 2 bad input."""
-    from flightstack.learning.sysid import identify
+    from flightstack.learning.sysid import SysidError, identify
     try:
-        flights, runs, names = read_sources(args.sources)
-        known = _known(args, runs, reference)
+        sources = read_sources(args.sources)
+        flights, kept, notes = rigid_body_flights(sources)
+        for note in notes:
+            print(f"flightstack sysid: {note}", file=sys.stderr)
+        if not flights:
+            raise SysidError(f"none of the {len(sources)} flights is usable (see above)")
+        known = _known(args, [s.run for s in kept], reference)
         ident = identify(flights, known)
     except (ValueError, OSError) as exc:
         print(f"flightstack sysid: {exc}", file=sys.stderr)
         return 2
-    for name, run in zip(names, runs):
-        if any((run.get("wind") or {}).get(k, 0.0) > 0.0 for k in ("speed_mps", "gust_mps")):
-            print(f"flightstack sysid: warning: {name} was flown in wind; drag is fitted to the ground "
-                  "velocity as if the air were still", file=sys.stderr)
     rows = comparison_rows(ident, reference)
-    print(f"{len(flights)} flights, {ident.samples} airborne samples; fit residual RMS: specific force z "
-          f"{ident.rms_accel_z_mps2:.3g} m/s², xy {ident.rms_accel_xy_mps2:.3g} m/s², torque/mass "
+    print(f"{len(flights)} of {len(sources)} flights, {ident.samples} airborne samples; fit residual RMS: "
+          f"specific force z {ident.rms_accel_z_mps2:.3g} m/s², xy {ident.rms_accel_xy_mps2:.3g} m/s², torque/mass "
           f"{ident.rms_angular_per_mass:.3g} N m/kg")
     print(format_table(rows, ref_name))
     if args.json is not None:
         doc = {"model": json.loads(ident.model().to_json()), "identification": asdict(ident),
                "reference": json.loads(reference.to_json()) if reference is not None else None,
                "figures": [asdict(r) | {"error_pct": r.error_pct} for r in rows],
-               "sources": [str(p) for p in args.sources]}
+               "sources": [str(p) for p in args.sources], "flights_used": [s.name for s in kept],
+               "left_out": notes}
         try:
             args.json.write_text(json.dumps(_finite(doc), indent=2))
         except OSError as exc:
