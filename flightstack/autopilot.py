@@ -536,15 +536,15 @@ class Autopilot:
     def _state_problem(self, state: VehicleState) -> str | None:
         nn = self.nn
         task_sp = self._task_sp
-        if nn.span.first in ("attitude", "rate"):
-            att_err = monitor.attitude_error_angle_rad(state.quat, self._att_sp.quat)
-        else:
-            att_err = monitor.level_attitude_error_rad(state.quat, task_sp.yaw_rad)
-        pos_err = task_sp.pos_ned_m - state.pos_ned_m if isinstance(task_sp, PositionSetpoint) else None
-        valid = state.valid and self.estimator.healthy
         limits = self._nn_state_limits
         if limits is None:
             limits = self._nn_state_limits = monitor.StateLimits.from_params(self.params)
+        if nn.span.first in ("attitude", "rate"):
+            att_err = monitor.attitude_error_angle_rad(state.quat, self._att_sp.quat)
+        else:
+            att_err = monitor.tilt_excess_rad(state.quat, limits.tilt_max_rad)
+        pos_err = task_sp.pos_ned_m - state.pos_ned_m if isinstance(task_sp, PositionSetpoint) else None
+        valid = state.valid and self.estimator.healthy
         return monitor.check_state(valid, att_err, state.rate_frd_radps, pos_err, limits)
 
     def _fly_with_policy(self, state: VehicleState, dt_s: float) -> np.ndarray:

@@ -20,7 +20,7 @@ from sitl.simulation import SimConfig, Simulation, WindConfig
 if TYPE_CHECKING:
     from flightstack.policy.policy import Policy
 
-#: the policy ``--controller neural`` flies when no ``--policy`` is given (shipped by the training issue)
+#: the policy ``--controller neural`` flies when no ``--policy`` is given (models/policies/README.md)
 DEFAULT_POLICY_PATH = Path(__file__).resolve().parent.parent / "models" / "policies" / "default.pt"
 
 
@@ -34,7 +34,7 @@ def policy_path_from_args(args: argparse.Namespace) -> Path | None:
     if args.controller == "neural":
         if not DEFAULT_POLICY_PATH.is_file():
             raise ValueError(f"--controller neural without --policy needs the shipped default policy "
-                             f"{DEFAULT_POLICY_PATH}, and none is shipped yet: give --policy FILE")
+                             f"{DEFAULT_POLICY_PATH}, which is missing: give --policy FILE")
         return DEFAULT_POLICY_PATH
     return None
 

@@ -143,6 +143,9 @@ class Simulation:
         if config.controller == "neural":
             if policy is None:
                 raise ValueError("controller 'neural' needs a policy")
+            from flightstack.policy.nn_params import DEFAULT_NN_MODES, flyable_modes_mask
+            if self.params["NN_IN_MODES"] == DEFAULT_NN_MODES:   # unless a parameter file chose the modes
+                self.params.set("NN_IN_MODES", flyable_modes_mask(policy.span.first), persist=False)
             self.params.set("NN_ENABLE", 1, persist=False)
 
     # ---------------------------------------------------------------- stepping

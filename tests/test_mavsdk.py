@@ -19,6 +19,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
@@ -26,6 +28,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from clients import Console
 from flightstack.frames import geodetic_to_ned
+from flightstack.logs.flight_log import read_flight_log
 
 REPO = Path(__file__).resolve().parents[1]
 SPEEDUP = 4.0
@@ -96,9 +99,12 @@ async def fly(port: int) -> dict:
     return log
 
 
-def test_mavsdk_takeoff_mission_rtl():
-    sitl = Console([sys.executable, "-m", "flightstack.cli", "sitl", "--no-log", "--seed", "2",
-                    "--speedup", str(SPEEDUP), "--mavlink", "udpin:127.0.0.1:0"], REPO)
+@pytest.mark.parametrize("controller", ["pid", "neural"])
+def test_mavsdk_takeoff_mission_rtl(controller, tmp_path):
+    """With ``--controller neural`` (no ``--policy``: the shipped default policy) the policy flies it all,
+    from takeoff to touchdown, on the estimate."""
+    sitl = Console([sys.executable, "-m", "flightstack.cli", "sitl", "--log-dir", str(tmp_path), "--seed", "2",
+                    "--speedup", str(SPEEDUP), "--mavlink", "udpin:127.0.0.1:0", "--controller", controller], REPO)
     t0 = time.monotonic()
     try:
         port = int(sitl.expect(r"MAVLink: udpin:127\.0\.0\.1:0 \(local 127\.0\.0\.1:(\d+)\)", 30)[1])
@@ -115,3 +121,13 @@ def test_mavsdk_takeoff_mission_rtl():
     assert not log["in_air"] and not log["armed"]
     assert log["landed_from_home_m"] < 2.0
     assert "Mode AUTO" in output and "Mode RTL" in output and "Disarming motors" in output
+    (folder,) = tmp_path.iterdir()
+    log = read_flight_log(folder)
+    airborne = (log.column("armed") == 1) & (log.column("landed") == 0)
+    flew = log.column("controller")[airborne]
+    assert airborne.sum() > 400 * 30 and set(log.column("mode")[airborne]) >= {3.0, 4.0, 6.0}  # AUTO, GUIDED, RTL
+    if controller == "neural":
+        assert "NN fallback" not in output and "Controller: neural" in output
+        assert np.all(flew == 1), f"PID flew {np.sum(flew != 1)} of {flew.size} airborne steps"
+    else:
+        assert np.all(flew == 0)

@@ -131,7 +131,7 @@ def test_action_check_equals_the_numpy_one(first, last, output):
 
 
 def test_state_check_equals_the_numpy_one():
-    limits = monitor.StateLimits(math.radians(30), math.radians(200), 5.0)
+    limits = monitor.StateLimits(math.radians(30), math.radians(200), 5.0, math.radians(35))
     rng = np.random.default_rng(4)
     seen = set()
     for _ in range(3000):

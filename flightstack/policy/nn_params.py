@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
-from flightstack.commander.modes import CopterMode
+from flightstack.commander.modes import POSITION_MODES, CopterMode
 from flightstack.params import ParamDef as P
 
 #: NN_IN_MODES default: GUIDED and LOITER (bit n = ArduCopter mode number n)
 DEFAULT_NN_MODES = (1 << CopterMode.GUIDED) | (1 << CopterMode.LOITER)
+
+
+def modes_mask(modes) -> int:
+    return sum(1 << int(mode) for mode in set(modes))
+
+
+def flyable_modes_mask(first_slot: str) -> int:
+    """NN_IN_MODES for a policy engaged from boot (``--controller neural``): every mode that feeds the
+    span's first slot — the position modes (AUTO, GUIDED, LOITER, RTL, LAND) for a span from the position
+    or velocity loop, every mode for one from the attitude or rate loop."""
+    return modes_mask(POSITION_MODES if first_slot in ("position", "velocity") else CopterMode)
 
 NN_PARAMS = [
     P("NN_ENABLE", 0, 0, 1, "",

@@ -14,7 +14,9 @@ calls them in the step itself, and on a reason flies that same step on PID (:mod
   while a policy that is really too slow is late every time.
 
 The attitude error is measured against the attitude setpoint of the cascade when there is one (spans
-starting at the attitude or rate loop), otherwise against level flight at the setpoint heading.
+starting at the attitude or rate loop). A span above the attitude loop has none: its attitude error is the
+tilt from level beyond ``ANGLE_MAX``, the tilt the PID cascade itself may fly, with the heading left out
+(a policy turning to a new heading, or leaning as far as the PID would, is flying normally).
 
 The checks run every control step a policy flies, so they work on Python floats, not numpy: a numpy call
 on three or four values costs 1–3 µs (``np.linalg.norm`` 3 µs, ``math.hypot`` 0.1 µs), and the state
@@ -84,10 +86,10 @@ def check_action(span: Span, action: np.ndarray, limits: ActionLimits) -> str | 
     return None
 
 
-def level_attitude_error_rad(quat: np.ndarray, yaw_rad: float) -> float:
-    """Angle between an attitude and level flight at heading ``yaw_rad``."""
-    half = 0.5 * yaw_rad
-    return attitude_error_angle_rad(quat, np.array([0.0, 0.0, math.sin(half), math.cos(half)]))
+def tilt_excess_rad(quat: np.ndarray, tilt_max_rad: float) -> float:
+    """How far the body axis tilts from vertical beyond ``tilt_max_rad`` (0 within it), heading ignored."""
+    x, y = float(quat[0]), float(quat[1])
+    return max(0.0, math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))) - tilt_max_rad)
 
 
 def attitude_error_angle_rad(quat: np.ndarray, quat_sp: np.ndarray) -> float:
@@ -99,11 +101,12 @@ class StateLimits:
     max_att_err_rad: float
     max_rate_radps: float
     max_pos_err_m: float
+    tilt_max_rad: float             # ANGLE_MAX: where a span above the attitude loop starts to err
 
     @classmethod
     def from_params(cls, params: ParamStore) -> "StateLimits":
         return cls(math.radians(params["NN_MAX_ATT_ERR"]), math.radians(params["NN_MAX_RATE"]),
-                   params["NN_MAX_POS_ERR"])
+                   params["NN_MAX_POS_ERR"], math.radians(params["ANGLE_MAX"]))
 
 
 def check_state(valid: bool, att_err_rad: float, rate_radps: np.ndarray, pos_err_ned_m: np.ndarray | None,
