@@ -143,12 +143,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dataset files (flightstack dataset) and/or flight log folders (or folders of them); "
                         "flights in wind are skipped and spans with 'Disturbance:' events left out")
     y.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the figures as JSON")
+    y.add_argument("--model", type=Path, default=None, metavar="OUT",
+                   help="write the identified QuadModel (JSON) for flightstack train --model")
     y.add_argument("--mass-kg", type=float, default=None,
                    help="the vehicle's weighed mass (default: the MJCF's)")
     y.add_argument("--max-rotor-speed-radps", type=float, default=None,
                    help="top rotor speed, command 1 (default: the MJCF's)")
     y.add_argument("--arm-m", type=float, default=None,
                    help="arm length (default: the log's FRAME_ARM_M parameter, else the MJCF's)")
+    t = sub.add_parser("train", help="train a policy (PPO in the batched simulator, or behaviour cloning)")
+    t.add_argument("config", metavar="CONFIG", help="TOML training config, e.g. models/train/hover_position_mixer.toml")
+    t.add_argument("--out", required=True, metavar="DIR", help="output folder: policy.pt, checkpoints, curves")
+    t.add_argument("--resume", action="store_true", help="continue from the last checkpoint in DIR")
+    t.add_argument("--seed", type=int, default=None, help="training seed (default: the config's seed, else 0)")
+    t.add_argument("--model", type=Path, default=None, metavar="FILE",
+                   help="the vehicle to train on: a QuadModel JSON (flightstack sysid --model), instead of the "
+                        "config's [model]")
     v = sub.add_parser("evaluate", help="fly a seeded scenario suite in the SITL: a policy, PID and RAPTOR side by side")
     v.add_argument("policy", nargs="?", default=None, metavar="POLICY",
                    help="policy file (.pt, flightstack-policy/1), or raptor; needed when --controllers has policy")
@@ -177,6 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "corpus":
         from sitl.corpus import run_corpus
         return run_corpus(args)
+    if args.command == "train":
+        from flightstack.learning.train import run_train
+        return run_train(args)
     if args.command == "evaluate":
         from sitl.evaluate import run_evaluate
         return run_evaluate(args)

@@ -49,9 +49,7 @@ def _commands(hover: float) -> np.ndarray:
 
 def _batched(quad: QuadMujoco, num_envs: int, randomisation: Randomisation, seed: int = 0) -> BatchedQuad:
     p = quad.params
-    return BatchedQuad(p.quad_model(), num_envs, dt_s=p.physics_dt_s, randomisation=randomisation, seed=seed,
-                       rolling_moment_coeff=p.rolling_moment_coeff,
-                       fuselage_drag_kgpm=0.5 * p.air_density_kgpm3 * p.fuselage_cda_m2)
+    return BatchedQuad(p.quad_model(), num_envs, dt_s=p.physics_dt_s, randomisation=randomisation, seed=seed)
 
 
 def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> float:
@@ -215,8 +213,7 @@ def test_each_vehicle_flies_its_own_drawn_figures(mujoco_quad):
                           thrust_coeff=float(sim.thrust_coeff[i]), moment_coeff_m=float(sim.moment_coeff_m[i]),
                           motor_tau_up_s=float(sim.motor_tau_up_s[i]), motor_tau_down_s=float(sim.motor_tau_down_s[i]),
                           rotor_drag_coeff=float(sim.rotor_drag_coeff[i]))
-        twin = BatchedQuad(figures, 1, randomisation=Randomisation.none(),
-                           rolling_moment_coeff=sim.rolling_moment_coeff, fuselage_drag_kgpm=sim.fuselage_drag_kgpm)
+        twin = BatchedQuad(figures, 1, randomisation=Randomisation.none())
         twin.reset(torch.tensor([0]), *start, rotor_speed_radps=sim.rotor_speed_radps[i])
         twins.append(twin)
     for k in range(200):

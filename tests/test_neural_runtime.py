@@ -333,7 +333,7 @@ def test_bad_policy_files_stop_the_sitl_at_start(policy_file, tmp_path):
         (["--policy", str(plane)], "made for vehicle 'plane', this vehicle is 'quad'"),
         (["--policy", str(policy_file), "--policy-span", "rate..rate"], "span is attitude..rate, expected rate..rate"),
         (["--controller", "neural", "--policy-span", "attitude..rate"],      # the shipped default is another
-         "span is position..rate, expected attitude..rate"),
+         "span is position..mixer, expected attitude..rate"),
     ]
     procs = [subprocess.Popen([sys.executable, "-m", "flightstack.cli", "sitl", "--no-log", "--speedup", "0",
                                "--duration", "1", "--mavlink", "udpin:127.0.0.1:0", *args],

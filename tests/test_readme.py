@@ -1,7 +1,8 @@
 """The README as a new user meets it: its fenced examples, extracted from README.md when the test runs (an
 edit that breaks one fails here), each run as written — the 40-s ``--demo`` of the first line, MAVProxy on
 14550 and the MAVSDK script on 14540 against ``flightstack sitl --vehicle quad`` with its default links,
-and the Python API block as a script. Not run: the usage synopsis, ``pytest`` itself and the benchmarks.
+the Python API block as a script, and the learning pipeline (made small). Not run: the usage synopsis,
+``pytest`` itself and the benchmarks.
 
 Every test here uses the fixed ports 14550 and 14540, so they stay in this one file and run one after
 another; each first checks that no other process holds those ports or sends to them."""
@@ -20,7 +21,10 @@ import numpy as np
 import pytest
 
 from clients import Console, executable
+from flightstack.learning.quad_model import QuadModel
 from flightstack.logs.flight_log import read_flight_log
+from flightstack.policy.policy_file import load_policy
+from sitl.quad_mujoco import QuadMujoco
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 DEFAULT_PORTS = (14550, 14540)
@@ -175,3 +179,31 @@ def test_python_api_block_flies_as_a_script(tmp_path):
     assert not log.truncated
     assert -log.column("truth_pos_d_m").min() > 9.5 and log.column("truth_pos_n_m").max() > 4.0
     assert log.column("armed").max() == 1 and log.column("armed")[-1] == 0 and log.column("landed")[-1] == 1
+
+
+def test_learning_pipeline_block_from_corpus_to_evaluation(tmp_path):
+    """The "Learning from logs" block in a fresh folder: corpus, dataset and sysid as written (the
+    identified figures within 10 % of the MJCF's), then training and evaluation made small — the tests'
+    ``ci_tiny`` config instead of the 11-minute one, and ``--quick`` — on the identified vehicle."""
+    repo = README.parent
+    lines = [ln for ln in fenced_block("bash", "flightstack corpus").splitlines() if ln.strip()]
+    assert [shlex.split(ln)[1] for ln in lines] == ["corpus", "dataset", "sysid", "train", "evaluate"]
+    small = {"train": ("models/train/hover_position_mixer.toml", str(repo / "models/train/ci_tiny.toml")),
+             "evaluate": ("--workers 2", "--workers 2 --quick")}
+    for line in lines:
+        verb = shlex.split(line)[1]
+        if verb in small:
+            assert small[verb][0] in line, (verb, line)
+            line = line.replace(*small[verb])
+        run = Console(command(line), tmp_path)
+        assert run.wait_exit(240) == 0, f"{line}\n{run.output[-3000:]}"
+    mjcf = QuadMujoco().params.quad_model()
+    identified = QuadModel.load(tmp_path / "runs" / "hummingbird.json")
+    for name in ("thrust_coeff", "moment_coeff_m", "motor_tau_up_s", "motor_tau_down_s", "rotor_drag_coeff"):
+        assert getattr(identified, name) == pytest.approx(getattr(mjcf, name), rel=0.1), name
+    assert np.allclose(identified.inertia_kgm2, mjcf.inertia_kgm2, rtol=0.1)
+    card = load_policy(tmp_path / "runs" / "ppo" / "policy.pt").card
+    assert card["provenance"]["vehicle_model"]["inertia_kgm2"] == list(identified.inertia_kgm2)   # trained on it
+    summary = (tmp_path / "runs" / "eval" / "summary.csv").read_text().splitlines()
+    assert [row.split(",")[0] for row in summary[1:]] == ["policy", "pid", "raptor"]
+    assert (tmp_path / "runs" / "eval" / "evaluation.png").stat().st_size > 0

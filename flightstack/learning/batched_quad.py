@@ -24,7 +24,6 @@ rotation matrix and the quaternion product are each one matmul of a constant wit
 
 from __future__ import annotations
 
-import math
 
 import torch
 
@@ -84,15 +83,12 @@ class BatchedQuad:
     contiguous row per component, which is what makes a step a few dozen flat loops): index, slice and
     write into them freely; call ``.contiguous()`` before ``.view()``.
 
-    ``rolling_moment_coeff`` (N s²/rad) and ``fuselage_drag_kgpm`` (``½ ρ C_d A``, kg/m) are the two
-    aerodynamic figures :class:`QuadModel` does not carry: given here, or else taken from the model when
-    it has fields of those names, or else zero (left out). On the Hummingbird they matter: without them
-    1 s open loop drifts 3° in hover and 24° after a throw from MuJoCo's attitude.
+    The model's rolling moment and fuselage drag matter on the Hummingbird: without them 1 s open loop
+    drifts 3° in hover and 24° after a throw from MuJoCo's attitude.
     """
 
     def __init__(self, model: QuadModel, num_envs: int, dt_s: float = 0.0025,
-                 randomisation: Randomisation | None = None, seed: int = 0, device: str = "cpu", *,
-                 rolling_moment_coeff: float | None = None, fuselage_drag_kgpm: float | None = None):
+                 randomisation: Randomisation | None = None, seed: int = 0, device: str = "cpu"):
         if num_envs < 1 or dt_s <= 0:
             raise ValueError("BatchedQuad needs num_envs >= 1 and dt_s > 0")
         self.model = model
@@ -104,11 +100,8 @@ class BatchedQuad:
         self.arm_length_m = arm = model.arm_length_m
         self.max_rotor_speed_radps = model.max_rotor_speed_radps
         self.gravity_mps2 = model.gravity_mps2
-        # Not QuadModel fields (yet): from the model if it carries them, else zero, unless given here.
-        self.rolling_moment_coeff = float(getattr(model, "rolling_moment_coeff", 0.0)
-                                          if rolling_moment_coeff is None else rolling_moment_coeff)
-        self.fuselage_drag_kgpm = float(getattr(model, "fuselage_drag_kgpm", 0.0)
-                                        if fuselage_drag_kgpm is None else fuselage_drag_kgpm)
+        self.rolling_moment_coeff = model.rolling_moment_coeff
+        self.fuselage_drag_kgpm = model.fuselage_drag_kgpm
 
         def zeros(*shape: int, dtype: torch.dtype = _DTYPE) -> torch.Tensor:
             return torch.zeros(shape, dtype=dtype, device=dev)

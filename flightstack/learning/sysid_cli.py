@@ -230,6 +230,12 @@ def run_sysid(args: argparse.Namespace, reference: "QuadModel | None" = None, re
           f"specific force z {ident.rms_accel_z_mps2:.3g} m/s², xy {ident.rms_accel_xy_mps2:.3g} m/s², torque/mass "
           f"{ident.rms_angular_per_mass:.3g} N m/kg")
     print(format_table(rows, ref_name))
+    if args.model is not None:
+        try:
+            args.model.write_text(ident.model().to_json())
+        except OSError as exc:
+            print(f"flightstack sysid: cannot write {args.model}: {exc.strerror or exc}", file=sys.stderr)
+            return 1
     if args.json is not None:
         doc = {"model": json.loads(ident.model().to_json()), "identification": asdict(ident),
                "reference": json.loads(reference.to_json()) if reference is not None else None,

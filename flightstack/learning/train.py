@@ -1,0 +1,69 @@
+"""``flightstack train CONFIG --out DIR [--resume] [--seed N]``: train a policy as a TOML config says.
+
+A config (``models/train/*.toml``, read with :mod:`tomllib`) names its ``method``: ``"ppo"``
+(:func:`flightstack.learning.ppo.train_ppo`, reinforcement learning in the batched simulator) or ``"bc"``
+(:func:`flightstack.learning.bc.train_bc`, behaviour cloning from a dataset); each is imported only when
+it runs. ``seed`` in the config is the default of ``--seed``. A relative ``model_file`` (PPO's vehicle
+model) is taken relative to the config's folder; the BC keys (``logs``, ``dataset``) go to BC as written.
+Output in DIR: ``policy.pt`` (the policy file); for PPO also checkpoints, ``learning_curve.png`` /
+``.csv`` and ``summary.json``.
+
+The same config and seed give the same policy, bit for bit, on one machine and torch build: training
+runs on one torch thread (``threads`` in the config changes that, and the guarantee with it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from pathlib import Path
+
+METHODS = ("ppo", "bc")
+_RELATIVE_PATHS = ("model_file",)
+
+
+def load_config(path: Path) -> dict:
+    """The TOML config, its relative file paths resolved against its folder; ``ValueError`` if bad."""
+    try:
+        config = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read config {path}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"config {path} is not valid TOML: {exc}") from None
+    method = config.get("method")
+    if method not in METHODS:
+        raise ValueError(f"config {path}: method must be one of {METHODS}, got {method!r}")
+    for key in _RELATIVE_PATHS:
+        if isinstance(config.get(key), str) and not Path(config[key]).is_absolute():
+            config[key] = str((path.parent / config[key]).resolve())
+    return config
+
+
+def train(config: dict, out_dir: Path, seed: int, resume: bool = False, progress: bool = True) -> Path:
+    """Dispatch to the config's method; returns the policy file written."""
+    if config["method"] == "ppo":
+        from flightstack.learning.ppo import train_ppo
+        return train_ppo(config, out_dir, seed, resume=resume, progress=progress)
+    if resume:
+        raise ValueError("--resume is supported for method 'ppo' only")
+    from flightstack.learning.bc import train_bc
+    return train_bc(config, out_dir, seed)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    try:
+        config = load_config(Path(args.config))
+    except ValueError as exc:
+        print(f"flightstack train: {exc}", file=sys.stderr)
+        return 2
+    seed = args.seed if args.seed is not None else int(config.get("seed", 0))
+    if args.model is not None:                    # the identified vehicle instead of the config's [model]
+        config["model_file"] = str(args.model)
+    try:
+        path = train(config, Path(args.out), seed, resume=args.resume)
+    except (ValueError, FileNotFoundError, TypeError) as exc:   # bad config values, nothing to resume
+        print(f"flightstack train: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
