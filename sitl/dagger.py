@@ -26,9 +26,9 @@ import numpy as np
 
 from flightstack.frames import quat_conjugate, quat_from_euler, quat_multiply, quat_to_euler
 from flightstack.logs.flight_log import read_flight_log
+from sitl.eval_scenarios import ControllerSpec, make_sim, take_off
 from sitl.simulation import SimConfig, Simulation, WindConfig
 
-HOVER_HEIGHT_M = 10.0
 LEGS_PER_FLIGHT = 6
 POLICY_YAW_STEP_RAD = 0.4                # heading change per leg of a policy-flown flight (PID: any heading)
 
@@ -70,16 +70,6 @@ class NoisyAttitudeLoop:
         return out
 
 
-def _takeoff(sim: Simulation) -> bool:
-    ap = sim.autopilot
-    if not sim.wait_until(lambda: ap.estimator.converged and not ap.prearm_failures(), timeout_s=15.0):
-        return False
-    if not (sim.set_mode("GUIDED").ok and sim.arm().ok and sim.takeoff(HOVER_HEIGHT_M).ok):
-        return False
-    target_down_m = ap.home_ned_m[2] - HOVER_HEIGHT_M
-    return sim.wait_until(lambda: abs(ap.state.pos_ned_m[2] - target_down_m) < 0.2, timeout_s=20.0)
-
-
 def fly_training_flight(log_dir: Path, seed: int, policy_path: Path | None = None,
                         legs: int = LEGS_PER_FLIGHT, wind_max_mps: float = 2.0,
                         noise_radps: float = 0.0, attitude_steps: bool = False) -> FlightReport:
@@ -96,8 +86,7 @@ def fly_training_flight(log_dir: Path, seed: int, policy_path: Path | None = Non
         ap = sim.autopilot
         if noise_radps > 0:
             ap.replace_loop("attitude", NoisyAttitudeLoop(ap.pid_loops["attitude"], rng, noise_radps))
-        ok = _takeoff(sim)
-        sim.run_for(2.0)
+        ok = take_off(sim, settle_s=2.0)
         hover = ap.state.pos_ned_m.copy()
         for _ in range(legs if ok else 0):
             if policy_path is not None and ap.controller == "pid":
@@ -154,16 +143,18 @@ class Evaluation:
                 f"settle {self.step_settle_s:.2f} s | neural {100 * self.neural_fraction:.0f} %")
 
 
+def _flown_by(policy_path: Path | None) -> ControllerSpec:
+    """The policy file from take-off, or PID when None."""
+    return ControllerSpec("pid") if policy_path is None else ControllerSpec("policy", str(policy_path))
+
+
 def evaluate(policy_path: Path | None, seed: int = 7, state_source: str = "ekf") -> Evaluation:
     """Fly :class:`Evaluation`'s check with PID (``policy_path`` None) or the policy (from take-off), on
     the filter's estimate or (``state_source="truth"``) on ground truth."""
-    config = SimConfig(seed=seed, speedup=0, policy_path=policy_path, state_source=state_source,
-                       controller="neural" if policy_path is not None else "pid")
-    with Simulation(config) as sim:
+    with make_sim(_flown_by(policy_path), seed, state_source=state_source) as sim:
         ap = sim.autopilot
-        if not _takeoff(sim):
+        if not take_off(sim, settle_s=5.0):
             return Evaluation(*(math.nan,) * 5, 0.0)
-        sim.run_for(5.0)
         target = ap.tasks[ap.mode].update(ap._context(), 0.0).pos_ned_m.copy()
         est, truth, t_s, neural = [], [], [], []
 
@@ -228,13 +219,10 @@ class AttitudeStep:
 
 def evaluate_attitude_step(policy_path: Path | None, seed: int = 5) -> AttitudeStep:
     """Fly the 10° roll step with PID (``policy_path`` None) or an attitude-span policy flying from take-off."""
-    config = SimConfig(seed=seed, speedup=0, policy_path=policy_path,
-                       controller="neural" if policy_path is not None else "pid")
-    with Simulation(config) as sim:
+    with make_sim(_flown_by(policy_path), seed) as sim:
         ap = sim.autopilot
-        if not _takeoff(sim):
+        if not take_off(sim, settle_s=5.0):
             return AttitudeStep(math.nan, math.nan, math.nan, 0.0)
-        sim.run_for(5.0)
         neural, roll = [], []
         sim.step_hooks.append(lambda s: (neural.append(ap.controller == "neural"),
                                          roll.append(math.degrees(quat_to_euler(s.truth.quat)[0]))))

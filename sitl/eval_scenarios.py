@@ -20,7 +20,7 @@ from flightstack.commander.modes import CopterMode
 from flightstack.params import ParamError
 from flightstack.policy.sources import load_policy_source
 from sitl.simulation import SimConfig, Simulation, WindConfig
-from sitl.throw import RECOVER_S, Throw, recovery_outcome, throw_physically, tilt_rad
+from sitl.throw import RECOVER_S, Throw, recovery_outcome, throw_by_setting, throw_physically, tilt_rad
 
 HOVER_M = 10.0
 WIND = WindConfig(speed_mps=5.0, from_dir_deg=270.0, gust_mps=2.0)   # from the west, gusts 2 m/s (1σ)
@@ -53,16 +53,16 @@ def make_sim(spec: ControllerSpec, seed: int, wind: WindConfig | None = None, st
                                 policy=policy, controller="neural" if policy is not None and from_boot else "pid"))
 
 
-def take_off(sim: Simulation, settle_s: float) -> bool:
-    """Arm in GUIDED once the filter has converged, take off to :data:`HOVER_M` and hover ``settle_s``;
-    False when the vehicle did not get there."""
+def take_off(sim: Simulation, settle_s: float, height_m: float = HOVER_M) -> bool:
+    """Arm in GUIDED once the filter has converged, take off to ``height_m`` above home and hover
+    ``settle_s``; False when the vehicle did not get there."""
     ap = sim.autopilot
     if not sim.wait_until(lambda: ap.estimator.converged and not ap.prearm_failures(), timeout_s=15.0):
         return False
-    if not (sim.set_mode("GUIDED").ok and sim.arm().ok and sim.takeoff(HOVER_M).ok):
+    if not (sim.set_mode("GUIDED").ok and sim.arm().ok and sim.takeoff(height_m).ok):
         return False
-    target_down_m = ap.home_ned_m[2] - HOVER_M
-    if not sim.wait_until(lambda: abs(ap.state.pos_ned_m[2] - target_down_m) < 0.2, timeout_s=HOVER_M / 1.5 + 10):
+    target_down_m = ap.home_ned_m[2] - height_m
+    if not sim.wait_until(lambda: abs(ap.state.pos_ned_m[2] - target_down_m) < 0.2, timeout_s=height_m / 1.5 + 10):
         return False
     sim.run_for(settle_s)
     return True
@@ -70,6 +70,17 @@ def take_off(sim: Simulation, settle_s: float) -> bool:
 
 def flew(sim: Simulation, spec: ControllerSpec) -> bool:
     return sim.autopilot.controller == ("neural" if spec.neural else "pid")
+
+
+def engage(sim: Simulation, spec: ControllerSpec) -> bool:
+    """``NN_ENABLE`` 1 for a policy loaded in shadow (PID: nothing to do); False when it is refused (the
+    reason is in the events)."""
+    if spec.neural:
+        try:
+            sim.autopilot.params.set("NN_ENABLE", 1)
+        except ParamError:
+            return False
+    return True
 
 
 def record(sim: Simulation, seconds: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -165,26 +176,26 @@ def engagement(spec: ControllerSpec, seed: int, settle_s: float) -> dict:
         if not take_off(sim, settle_s):
             return _failed(("height_lost_m",))
         before, _, _ = record(sim, ENGAGE_BEFORE_S)
-        if spec.neural:
-            try:
-                sim.autopilot.params.set("NN_ENABLE", 1)
-            except ParamError:               # refused (the reason is in the events): it never flew
-                return _failed(("height_lost_m",))
+        if not engage(sim, spec):               # refused: it never flew
+            return _failed(("height_lost_m",))
         after, _, _ = record(sim, ENGAGE_WINDOW_S)
         return {"flew": flew(sim, spec), "height_lost_m": float(after[:, 2].max() - before[:, 2].mean())}
 
 
-def throw_trial(spec: ControllerSpec, seed: int, throw: Throw, settle_s: float) -> dict:
-    """Hover, throw physically, fly :data:`RECOVER_S`: the outcome ("recovered" or why not) and the state
-    actually thrown (at release)."""
-    with make_sim(spec, seed) as sim:
-        if not take_off(sim, settle_s):
+def throw_trial(spec: ControllerSpec, seed: int, throw: Throw, settle_s: float, state_source: str = "ekf",
+                from_boot: bool = True, teleport: bool = False) -> dict:
+    """Hover, throw, fly :data:`RECOVER_S`: the outcome ("recovered" or why not) and the state actually
+    thrown (at release). Thrown physically, or with ``teleport`` (on ``state_source="truth"`` only) by
+    setting the state; with ``from_boot`` False the policy is engaged in the hover, :data:`THROW_LEAD_S`
+    before the throw."""
+    with make_sim(spec, seed, state_source=state_source, from_boot=from_boot) as sim:
+        if not take_off(sim, settle_s) or not (from_boot or engage(sim, spec)):
             return {"outcome": "no hover", "tilt_deg": math.nan, "speed_mps": math.nan, "rate_radps": math.nan}
         sim.run_for(THROW_LEAD_S)
         if spec.neural:
             for name, value in OPEN_ENVELOPE.items():
                 sim.autopilot.params.set(name, value)
-        released, touched = throw_physically(sim, throw)
+        released, touched = (throw_by_setting if teleport else throw_physically)(sim, throw)
         for _ in range(round(RECOVER_S * 1e6 / sim.dt_us)):
             sim.step()
             touched = touched or sim.truth.on_ground

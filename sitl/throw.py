@@ -127,6 +127,15 @@ def throw_physically(sim: Simulation, throw: Throw) -> tuple[TruthState, bool]:
     return hand.released, touched
 
 
+def throw_by_setting(sim: Simulation, throw: Throw) -> tuple[TruthState, bool]:
+    """Throw the vehicle by setting its MuJoCo state to the throw (a teleport: position kept), for flights
+    on ground truth only, as the filter does not follow; returns like :func:`throw_physically`."""
+    t = sim.truth
+    sim.vehicle.set_state(t.pos_ned_m, throw.vel_ned_mps, thrown_attitude(throw, t.quat), throw.rate_frd_radps)
+    sim.truth = sim.vehicle.truth()
+    return sim.truth, False
+
+
 def recovery_outcome(truth: TruthState, touched_ground: bool) -> str:
     """``"recovered"``, or why not, from the ground truth :data:`RECOVER_S` after release and whether the
     vehicle touched the ground since the throw."""

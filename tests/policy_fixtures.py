@@ -16,6 +16,7 @@ from flightstack.control.attitude import attitude_error_rotvec
 from flightstack.control.mixer import QuadMixer
 from flightstack.control.thrust_vector import attitude_from_accel, limit_tilt
 from flightstack.frames import quat_from_dcm
+from flightstack.learning.bc import freeze_inputs
 from flightstack.logs.flight_log import read_flight_log
 from flightstack.params import ParamStore
 from flightstack.policy.mlp import Mlp
@@ -137,12 +138,7 @@ def clone_pid_policy_file(path: Path, obs: np.ndarray, command: np.ndarray, *, h
         with torch.random.fork_rng():
             torch.manual_seed(seed)
             net = Mlp(obs.shape[1], command.shape[1], [hidden], output_activation="none")
-        first = net.layers[0].weight
-        keep = torch.zeros_like(first)
-        keep[:, :CLONED_FEATURES] = 1.0
-        with torch.no_grad():
-            first.mul_(keep)
-        first.register_hook(lambda grad: grad * keep)
+        freeze_inputs(net, CLONED_FEATURES)
         optimiser = torch.optim.Adam(net.parameters(), lr=1e-2)
         start = time.perf_counter()
         with torch.no_grad():

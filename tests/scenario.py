@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sitl.eval_scenarios import take_off
 from sitl.simulation import SimConfig, Simulation, WindConfig
 
 HOVER_HEIGHT_M = 10.0
@@ -12,14 +13,8 @@ HOVER_HEIGHT_M = 10.0
 def fly_to_hover(sim: Simulation, height_m: float = HOVER_HEIGHT_M, settle_s: float = 5.0) -> None:
     """Wait for the estimator, take off in GUIDED to ``height_m`` above home and let the hover settle."""
     ap = sim.autopilot
-    assert sim.wait_until(lambda: ap.estimator.converged and not ap.prearm_failures(), timeout_s=15.0), \
-        f"not armable after 15 s: {ap.prearm_failures()}"
-    assert sim.set_mode("GUIDED").ok
-    assert sim.arm().ok
-    assert sim.takeoff(height_m).ok
-    target_down_m = ap.home_ned_m[2] - height_m
-    assert sim.wait_until(lambda: abs(ap.state.pos_ned_m[2] - target_down_m) < 0.2, timeout_s=height_m / 1.5 + 10)
-    sim.run_for(settle_s)
+    assert take_off(sim, settle_s, height_m), \
+        f"no {height_m:g} m hover: mode {ap.mode}, armed {ap.armed}, prearm failures {ap.prearm_failures()}"
 
 
 def first_index(mask: np.ndarray, what: str) -> int:

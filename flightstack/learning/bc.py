@@ -494,6 +494,17 @@ def load_flights(config: Mapping) -> list[Flight]:
     return flights
 
 
+def freeze_inputs(net: Mlp, n_used: int) -> None:
+    """Hold the first-layer weights of ``net``'s inputs from ``n_used`` on (the previous action) at zero:
+    zeroed now, and their gradient masked by a hook, so training never moves them."""
+    first = net.layers[0].weight
+    keep = torch.zeros_like(first)
+    keep[:, :n_used] = 1.0
+    with torch.no_grad():
+        first.mul_(keep)
+    first.register_hook(lambda grad: grad * keep)
+
+
 def authority(span: Span, demos: Demonstrations) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) of each action component: what the safety monitor allows
     (:func:`flightstack.policy.safety_monitor.action_limits`) with the flights' parameters at their
@@ -566,12 +577,7 @@ def fit_bc(config: dict, out_dir: Path, seed: int, flights: Sequence[Flight] | N
     if config.get("warm_start"):
         from flightstack.policy.policy_file import load_policy
         net.load_state_dict(load_policy(config["warm_start"]).net.net.state_dict())
-    first = net.layers[0].weight
-    keep = torch.zeros_like(first)
-    keep[:, :n_features] = 1.0
-    with torch.no_grad():
-        first.mul_(keep)
-    first.register_hook(lambda grad: grad * keep)
+    freeze_inputs(net, n_features)
     epochs, batch = int(config.get("epochs", 40)), int(config.get("batch_size", 512))
     optimiser = torch.optim.Adam(net.parameters(), lr=float(config.get("lr", 1e-3)))
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, max(epochs, 1),
