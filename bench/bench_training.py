@@ -17,6 +17,12 @@
   same suite: hover RMS on the estimate ≤ PID's, flown on truth ≤ 0.01 m, throws ≥ 95/100, height lost on
   engagement ≤ 0.2 m. Minutes per seed; not part of the default run. Goal from issue 10: ≤ 5 minutes, all
   three seeds pass.
+* ``compare`` (``--compare SECONDS``): PPO and the seed-002 method (Hwangbo et al. 2017,
+  :mod:`flightstack.learning.hwangbo`) on the same task for the same training wall time, seeds
+  ``--compare-seeds``: learning curves side by side (training episode return against wall seconds) in
+  ``--compare-out``/``compare_training.png`` and a table of the deterministic policy's task score
+  (:mod:`~flightstack.learning.hover_eval`) before and after. PPO's iteration count is set from a
+  5-iteration probe so that it fills the budget; the seed-002 run stops at the budget (``max_wall_s``).
 """
 
 from __future__ import annotations
@@ -38,6 +44,10 @@ SIZES = (1, 256, GOAL_NUM_ENVS)
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "models" / "train" / "hover_position_mixer.toml"
 GOAL_TO_POLICY_S = 300.0
 TRUTH_BAR_M, THROWS_BAR, ENGAGE_BAR_M = 0.01, 95, 0.2
+CONFIGS = Path(__file__).resolve().parent.parent / "models" / "train"
+#: task name → (PPO config, seed-002 config) on the same [model], [env] and [eval]
+COMPARE_TASKS = {"ci_tiny": ("ci_tiny.toml", "ci_tiny_hwangbo.toml"),
+                 "hover_full": ("hover_position_mixer.toml", "hwangbo_hover.toml")}
 
 
 def hummingbird_sim(num_envs: int, seed: int = 0) -> BatchedQuad:
@@ -105,6 +115,105 @@ def time_to_policy(config_path: Path, seeds: list[int], workers: int) -> None:
               + ", ".join(f"{k} {'pass' if ok else 'FAIL'}" for k, ok in bars.items()))
 
 
+def _train_for(config_path: Path, budget_s: float, seed: int, out: Path) -> dict:
+    """Train ``config_path`` for about ``budget_s`` of training wall time; its summary and curve."""
+    import csv
+    import json
+
+    from flightstack.learning.train import load_config, train
+    config = load_config(config_path)
+    config["threads"] = 1
+    if config["method"] == "ppo":
+        probe = dict(config, ppo={**config["ppo"], "iterations": 5, "save_interval": 5})
+        train(probe, out / "probe", seed, progress=False)
+        walls = [float(r["wall_s"]) for r in csv.DictReader(open(out / "probe" / "learning_curve.csv"))]
+        per_iteration_s = (walls[-1] - walls[0]) / (len(walls) - 1)      # the first includes start-up
+        config["ppo"] = {**config["ppo"], "iterations": max(1, int(budget_s / per_iteration_s))}
+    else:
+        config["hwangbo"] = {**config["hwangbo"], "iterations": 10**6, "max_wall_s": budget_s}
+    train(config, out / "run", seed, progress=False)
+    summary = json.loads((out / "run" / "summary.json").read_text())
+    summary["curve"] = [{k: float(v) for k, v in row.items()}
+                        for row in csv.DictReader(open(out / "run" / "learning_curve.csv"))]
+    return summary
+
+
+def _rolling_mean(x: list[float], y: list[float], window: float) -> list[float]:
+    """Mean of the ``y`` whose ``x`` lies in ``(x_i − window, x_i]``, for each ``i`` (x ascending)."""
+    return [sum(yj for xj, yj in zip(x, y) if xi - window < xj <= xi)
+            / sum(1 for xj in x if xi - window < xj <= xi) for xi in x]
+
+
+def plot_compare(curves: dict[tuple[str, str, int], list[dict]], tasks: list[str], budget_s: float,
+                 path: Path) -> None:
+    """Training curves of both methods against wall time, one column per task: the mean reward per step
+    and the mean return of the episodes that ended, each a rolling mean over a twelfth of the budget (the
+    raw return saw-tooths: a reseed's staggered clocks end short episodes first)."""
+    import math
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = (("mean_step_reward", "reward per step"), ("mean_episode_return", "episode return"))
+    fig, axes = plt.subplots(2, len(tasks), figsize=(7 * len(tasks), 7), squeeze=False, sharex="col")
+    for col, task in enumerate(tasks):
+        for (t, method, seed), curve in curves.items():
+            if t != task:
+                continue
+            for row, (key, label) in enumerate(keys):
+                pts = [(r["wall_s"], r[key]) for r in curve if not math.isnan(r[key])]
+                x, y = [p[0] for p in pts], [p[1] for p in pts]
+                ax = axes[row, col]
+                ax.plot(x, _rolling_mean(x, y, budget_s / 12), color="C0" if method == "ppo" else "C3",
+                        ls="-" if seed == min(s for _, _, s in curves) else "--", lw=1.2,
+                        label=f"{'PPO' if method == 'ppo' else 'Hwangbo et al.'} seed {seed}")
+                ax.set_ylabel(f"training {label}")
+                ax.grid(alpha=0.3)
+        axes[0, col].set_title(f"{task}: {budget_s:.0f} s of training each")
+        axes[0, col].legend(fontsize=8)
+        axes[1, col].set_xlabel("training wall time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def compare(budget_s: float, seeds: list[int], tasks: list[str], out_dir: Path) -> list[dict]:
+    """PPO vs the seed-002 method, same task and training wall time: table printed, PNG + CSV written."""
+    import csv
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows, curves = [], {}
+    for task in tasks:
+        for method, name in zip(("ppo", "hwangbo"), COMPARE_TASKS[task]):
+            for seed in seeds:
+                with tempfile.TemporaryDirectory() as tmp:
+                    s = _train_for(CONFIGS / name, budget_s, seed, Path(tmp))
+                before, after = s["task_evaluation_untrained"], s["task_evaluation"]
+                rows.append({"task": task, "method": method, "seed": seed, "iterations": s["iterations"],
+                             "train_wall_s": round(s["wall_time_s"], 1),
+                             "return_before": round(before["mean_return"], 2),
+                             "return_after": round(after["mean_return"], 2),
+                             "survival_before": before["survival"], "survival_after": after["survival"],
+                             "pos_rms_truth_after_m": round(after["pos_rms_truth_m"], 3)})
+                curves[task, method, seed] = s["curve"]
+                with open(out_dir / f"curve_{task}_{method}_{seed}.csv", "w", newline="") as f:
+                    writer = csv.DictWriter(f, fieldnames=list(s["curve"][0]))
+                    writer.writeheader()
+                    writer.writerows(s["curve"])
+    plot_compare(curves, tasks, budget_s, out_dir / "compare_training.png")
+    with open(out_dir / "compare_training.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    print(f"compare: {budget_s:.0f} s of training each; deterministic policy on the seeded evaluation task")
+    print(" ".join(f"{k:>{max(len(k), 8)}}" for k in rows[0]))
+    for r in rows:
+        print(" ".join(f"{str(v):>{max(len(k), 8)}}" for k, v in r.items()))
+    print(f"wrote {out_dir / 'compare_training.png'} and {out_dir / 'compare_training.csv'}")
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200, help="physics steps per timed run")
@@ -114,7 +223,17 @@ def main(argv: list[str] | None = None) -> int:
                         help="also time training to a policy for these comma-separated seeds (minutes each)")
     parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="training config for --to-policy")
     parser.add_argument("--workers", type=int, default=2, help="evaluation flights in parallel for --to-policy")
+    parser.add_argument("--compare", type=float, default=None, metavar="SECONDS",
+                        help="only compare PPO and the seed-002 method for this training wall time each")
+    parser.add_argument("--compare-seeds", default="0,1", help="comma-separated seeds for --compare")
+    parser.add_argument("--compare-tasks", default="ci_tiny", help=f"comma-separated, of {sorted(COMPARE_TASKS)}")
+    parser.add_argument("--compare-out", type=Path, default=Path("runs") / "compare", help="folder for --compare")
     args = parser.parse_args(argv)
+    if args.compare is not None:
+        torch.set_num_threads(1)
+        compare(args.compare, [int(v) for v in args.compare_seeds.split(",")], args.compare_tasks.split(","),
+                args.compare_out)
+        return 0
     threads = [int(t) for t in args.threads.split(",")]
 
     # --- batched-simulator throughput ---

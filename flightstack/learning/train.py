@@ -1,7 +1,9 @@
-"""``flightstack train CONFIG --out DIR [--resume] [--seed N]``: train a policy as a TOML config says.
+"""``flightstack train CONFIG --out DIR [--resume] [--seed N] [--model FILE]``: train a policy as a TOML config says.
 
 A config (``models/train/*.toml``, read with :mod:`tomllib`) names its ``method``: ``"ppo"``
-(:func:`flightstack.learning.ppo.train_ppo`, reinforcement learning in the batched simulator) or ``"bc"``
+(:func:`flightstack.learning.ppo.train_ppo`, reinforcement learning in the batched simulator),
+``"hwangbo"`` (:func:`flightstack.learning.hwangbo.train_hwangbo`, the seed-002 method: value function,
+branched exploration, natural-gradient step, in the same simulator) or ``"bc"``
 (:func:`flightstack.learning.bc.train_bc`, behaviour cloning from a dataset); each is imported only when
 it runs. ``seed`` in the config is the default of ``--seed``. A relative ``model_file`` (PPO's vehicle
 model) is taken relative to the config's folder; the BC keys (``logs``, ``dataset``) go to BC as written.
@@ -19,7 +21,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-METHODS = ("ppo", "bc")
+METHODS = ("ppo", "bc", "hwangbo")
 _RELATIVE_PATHS = ("model_file",)
 
 
@@ -47,6 +49,9 @@ def train(config: dict, out_dir: Path, seed: int, resume: bool = False, progress
         return train_ppo(config, out_dir, seed, resume=resume, progress=progress)
     if resume:
         raise ValueError("--resume is supported for method 'ppo' only")
+    if config["method"] == "hwangbo":
+        from flightstack.learning.hwangbo import train_hwangbo
+        return train_hwangbo(config, out_dir, seed, progress=progress)
     from flightstack.learning.bc import train_bc
     return train_bc(config, out_dir, seed)
 
