@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 import torch
 
 from flightstack.learning.batched_quad import quat_to_matrix
-from flightstack.learning.hover_env import HoverEnv
+from flightstack.learning.hover_env import HoverEnv, HoverTaskConfig
 
 #: the issue's recovery test
 LEVEL_RAD = math.radians(15.0)
@@ -78,3 +78,20 @@ def evaluate_hover(env: HoverEnv, act: Callable[[torch.Tensor], torch.Tensor], s
         pos_rms_truth_m=math.sqrt(float(sq_truth[calm].sum()) / pooled),
         pos_rms_estimate_m=math.sqrt(float(sq_est[calm].sum()) / pooled),
         throws=int(throw.sum()), throws_recovered=float((recovered & throw).sum()) / max(int(throw.sum()), 1))
+
+
+def evaluate_config(config: dict, model, randomisation, act: Callable[[torch.Tensor], torch.Tensor],
+                    seed: int) -> dict:
+    """``act`` flown once per vehicle of a training config's seeded evaluation task: its ``[env]`` task in
+    still air with fixed setpoints, unless the ``[eval]`` table says otherwise (the score every trainer
+    reports before and after training)."""
+    e = config.get("eval", {})
+    cfg = HoverTaskConfig.from_dict({**config.get("env", {}), "num_envs": int(e.get("num_envs", 256)),
+                                     "episode_s": float(e.get("episode_s", 5.0)),
+                                     "wind_max_mps": float(e.get("wind_max_mps", 0.0)),
+                                     "moving_fraction": float(e.get("moving_fraction", 0.0))})
+    env = HoverEnv(cfg, model, randomisation, seed=0)
+    with torch.no_grad():
+        score = evaluate_hover(env, act, seed=10_000 + seed, settle_s=float(e.get("settle_s", 3.0)),
+                               recover_s=float(e.get("recover_s", 3.0)))
+    return score.as_dict()

@@ -58,7 +58,7 @@ import torch
 from torch import nn
 
 from flightstack.learning.hover_env import BUILDER, OUTPUT, SPAN, HoverEnv, HoverTaskConfig, randomisation_from_dict
-from flightstack.learning.hover_eval import evaluate_hover
+from flightstack.learning.hover_eval import evaluate_config
 from flightstack.learning.learning_curve import plot_learning_curve, save_curve_csv
 from flightstack.learning.ppo import chunk_seed, quad_model_from_config
 from flightstack.policy.mlp import Mlp
@@ -270,20 +270,6 @@ def obs_statistics(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return flat.mean(dim=0), flat.std(dim=0).clamp(min=OBS_STD_FLOOR)
 
 
-def evaluate(config: dict, model, randomisation, actor: nn.Module, seed: int) -> dict:
-    """The deterministic policy on the seeded evaluation task of the ``[eval]`` table (as the PPO trainer)."""
-    e = config.get("eval", {})
-    cfg = HoverTaskConfig.from_dict({**config.get("env", {}), "num_envs": int(e.get("num_envs", 256)),
-                                     "episode_s": float(e.get("episode_s", 5.0)),
-                                     "wind_max_mps": float(e.get("wind_max_mps", 0.0)),
-                                     "moving_fraction": float(e.get("moving_fraction", 0.0))})
-    env = HoverEnv(cfg, model, randomisation, seed=0)
-    with torch.no_grad():
-        score = evaluate_hover(env, actor, seed=10_000 + seed, settle_s=float(e.get("settle_s", 3.0)),
-                               recover_s=float(e.get("recover_s", 3.0)))
-    return score.as_dict()
-
-
 def export_policy(actor: Normalised, h: HwangboConfig, env: HoverEnv, path: Path, name: str,
                   provenance: dict) -> dict:
     """Write the actor as a ``position..mixer`` policy file (its frozen normaliser is the card's)."""
@@ -320,7 +306,7 @@ def train_hwangbo(config: dict, out_dir: Path, seed: int, progress: bool = True)
     critic_net = Normalised(Mlp(obs_size, 1, h.critic_hidden_dims, h.activation, "none"),
                             *obs_statistics(first["critic"]))
     value_opt = torch.optim.Adam(critic_net.parameters(), lr=h.value_lr)
-    initial_score = evaluate(config, model, randomisation, actor, seed)
+    initial_score = evaluate_config(config, model, randomisation, actor, seed)
 
     curve: list[dict] = []
     t0 = time.perf_counter()
@@ -361,7 +347,7 @@ def train_hwangbo(config: dict, out_dir: Path, seed: int, progress: bool = True)
     wall_s = time.perf_counter() - t0
 
     actor.eval()
-    score = evaluate(config, model, randomisation, actor, seed)
+    score = evaluate_config(config, model, randomisation, actor, seed)
     provenance = {"trainer": "flightstack.learning.hwangbo", "method": "hwangbo",
                   "library": f"torch {torch.__version__}", "config": config, "seed": seed,
                   "iterations": len(curve),

@@ -40,7 +40,7 @@ from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
 from flightstack.learning.hover_env import BUILDER, OUTPUT, SPAN, HoverEnv, HoverTaskConfig, randomisation_from_dict
-from flightstack.learning.hover_eval import evaluate_hover
+from flightstack.learning.hover_eval import evaluate_config
 from flightstack.learning.learning_curve import plot_learning_curve, save_curve_csv
 from flightstack.learning.quad_model import QuadModel
 from flightstack.policy.mlp import Mlp
@@ -126,6 +126,11 @@ def quad_model_from_config(config: dict) -> QuadModel:
     return QuadModel.from_dict(config["model"])
 
 
+def _score(config: dict, model: QuadModel, randomisation, actor, seed: int) -> dict:
+    """The deterministic policy on the config's seeded evaluation task."""
+    return evaluate_config(config, model, randomisation, lambda obs: deterministic_action(actor, obs), seed)
+
+
 def chunk_seed(seed: int, iteration: int) -> int:
     """Seed of the vehicles' episodes for the chunk of training starting at ``iteration``."""
     return int(np.random.SeedSequence([seed, iteration]).generate_state(1)[0])
@@ -161,20 +166,6 @@ def exported_action_error(path: Path, actor, env: HoverEnv, obs_policy: torch.Te
     obs = obs_policy.double().numpy()
     errors = [np.abs(policy.act_torch(obs) - expected).max(), np.abs(policy.act(obs) - expected).max()]
     return float(max(errors))
-
-
-def _evaluate(config: dict, model: QuadModel, randomisation, actor, seed: int) -> dict:
-    """The deterministic policy flown once per vehicle of a seeded evaluation task: the training task in
-    still air with fixed setpoints unless the ``[eval]`` table says otherwise."""
-    e = config.get("eval", {})
-    cfg = HoverTaskConfig.from_dict({**config.get("env", {}), "num_envs": int(e.get("num_envs", 256)),
-                                     "episode_s": float(e.get("episode_s", 5.0)),
-                                     "wind_max_mps": float(e.get("wind_max_mps", 0.0)),
-                                     "moving_fraction": float(e.get("moving_fraction", 0.0))})
-    env = HoverEnv(cfg, model, randomisation, seed=0)
-    score = evaluate_hover(env, lambda obs: deterministic_action(actor, obs), seed=10_000 + seed,
-                           settle_s=float(e.get("settle_s", 3.0)), recover_s=float(e.get("recover_s", 3.0)))
-    return score.as_dict()
 
 
 def _checkpoints(folder: Path) -> list[Path]:
@@ -237,7 +228,7 @@ def train_ppo(config: dict, out_dir: Path, seed: int, resume: bool = False, prog
 
     runner.iteration_callbacks.append(on_iteration)
     if start == 0:
-        initial_score = _evaluate(config, model, randomisation, runner.alg.get_policy(), seed)
+        initial_score = _score(config, model, randomisation, runner.alg.get_policy(), seed)
     else:
         initial_score = infos["initial_score"]
     it = start
@@ -253,7 +244,7 @@ def train_ppo(config: dict, out_dir: Path, seed: int, resume: bool = False, prog
     wall_s = wall_before_s + time.perf_counter() - t0
 
     actor = runner.alg.get_policy().eval()
-    score = _evaluate(config, model, randomisation, actor, seed)
+    score = _score(config, model, randomisation, actor, seed)
     provenance = {"trainer": "flightstack.learning.ppo", "method": "ppo",
                   "library": f"rsl-rl-lib {version('rsl-rl-lib')}", "torch": torch.__version__, "config": config, "seed": seed, "iterations": iterations,
                   "env_steps": iterations * train_cfg["num_steps_per_env"] * env.num_envs,
