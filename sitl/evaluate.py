@@ -223,8 +223,9 @@ def plot(result: SuiteResult, path: Path) -> None:
     ax_circ.set(title="circuit: truth", xlabel="east m", ylabel="north m", aspect="equal")
     x, width = np.arange(len(labels)), 0.2
     hover_keys = ("hover_rms_est_m", "hover_rms_truth_m", "wind_rms_est_m", "wind_rms_truth_m")
+    label_of = {key: label.removesuffix(" (m)") for key, label, _ in METRICS}
     for k, key in enumerate(hover_keys):
-        ax_hover.bar(x + (k - 1.5) * width, [row[key] for row in result.summary], width, label=key)
+        ax_hover.bar(x + (k - 1.5) * width, [row[key] for row in result.summary], width, label=label_of[key])
     ax_hover.set(title="hover RMS about the setpoint", ylabel="m", xticks=x, xticklabels=labels)
     ax_throw.bar(x, [row["throws_recovered"] for row in result.summary])
     ax_throw.set(title=f"throws recovered of {result.summary[0]['throws']}", xticks=x, xticklabels=labels)

@@ -28,7 +28,6 @@ if TYPE_CHECKING:
     from flightstack.learning.quad_model import QuadModel
     from flightstack.learning.sysid import Identification, SysidData
 
-FLIGHT_FILE = "flight.arrow"
 ARM_PARAM = "FRAME_ARM_M"            # the vehicle's parameter table has the arm length (not the mass)
 
 
@@ -43,28 +42,19 @@ class Source:
 
 
 def read_sources(paths: list[Path]) -> list[Source]:
-    """Flights from each path: a flightstack log folder, a folder of log folders, or a dataset file.
-    Raises ValueError (SysidError, FlightLogError, DatasetError) naming the source."""
-    import numpy as np
-
+    """Flights from each path: a flightstack log folder, a folder of log folders, or a dataset file, read
+    as :mod:`flightstack.learning.dataset` reads them. Raises ValueError (SysidError, DatasetError)
+    naming the source."""
+    from flightstack.learning.dataset import expand_sources, load_dataset, read_source
     from flightstack.learning.sysid import SysidError
-    from flightstack.logs.flight_log import read_flight_log
     sources = []
-    for path in paths:
+    for path in expand_sources(paths):
         if path.is_dir():
-            folders = [path] if (path / FLIGHT_FILE).exists() else sorted(
-                p for p in path.iterdir() if (p / FLIGHT_FILE).exists())
-            if not folders:
-                raise SysidError(f"{path}: not a flight log folder and holds none")
-            for folder in folders:
-                log = read_flight_log(folder)
-                t_s = log.column("t_s")
-                dt_s = (log.run["physics_dt_us"] * 1e-6 if "physics_dt_us" in log.run
-                        else float(np.median(np.diff(t_s))))
-                sources.append(Source(str(folder), _flight(str(folder), log.column, dt_s), t_s, log.run,
-                                      log.events.to_pylist()))
+            flight = read_source(path)
+            column = partial(_table_column, flight.table)
+            sources.append(Source(flight.source, _flight(flight.source, column, 1.0 / flight.rate_hz),
+                                  column("t_s"), flight.run, flight.events))
         elif path.is_file():
-            from flightstack.learning.dataset import load_dataset
             ds = load_dataset(path)
             for info, rows in zip(ds.flights, ds.flight_slices()):
                 name = f"{path} ({info.get('source')})"
@@ -74,6 +64,12 @@ def read_sources(paths: list[Path]) -> list[Source]:
         else:
             raise SysidError(f"{path}: no such file or folder")
     return sources
+
+
+def _table_column(table, name: str) -> np.ndarray:
+    if name not in table.column_names:
+        raise KeyError(name)
+    return table.column(name).to_numpy()
 
 
 def _dataset_column(ds, rows: slice, name: str) -> np.ndarray:
