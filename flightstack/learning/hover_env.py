@@ -41,6 +41,7 @@ from flightstack.learning.batched_quad import BatchedQuad, quat_to_matrix
 from flightstack.learning.obs_torch import position_v1
 from flightstack.learning.quad_model import QuadModel
 from flightstack.learning.randomisation import Randomisation
+from flightstack.policy.policy_file import make_card
 
 BUILDER = "position_v1"
 SPAN = "position..mixer"
@@ -204,6 +205,13 @@ class HoverEnv:
     def observe(self) -> dict[str, torch.Tensor]:
         """Fresh observation tensors (the policy's from the estimate, the critic's from truth)."""
         return {"policy": self._build(self.quad.estimate()), "critic": self._build(self.truth())}
+
+    def policy_card(self, name: str, obs_mean: list[float], obs_std: list[float], hidden: list[int],
+                    activation: str, provenance: dict) -> dict:
+        """The card of a tanh-output MLP trained on this task: its span, builder, rate and action scaling."""
+        return make_card(name, SPAN, OUTPUT, builder=BUILDER, rate_hz=self.cfg.policy_rate_hz, obs_mean=obs_mean,
+                         obs_std=obs_std, scale=self.action_scale.tolist(), offset=self.action_offset.tolist(),
+                         hidden=hidden, activation=activation, output_activation="tanh", provenance=provenance)
 
     def motor_command(self, action: torch.Tensor) -> torch.Tensor:
         """Normalised action ``[-1, 1]`` → motor command 0 … 1 (clipped)."""

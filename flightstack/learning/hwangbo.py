@@ -57,12 +57,12 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from flightstack.learning.hover_env import BUILDER, OUTPUT, SPAN, HoverEnv, HoverTaskConfig, randomisation_from_dict
+from flightstack.learning.hover_env import SPAN, HoverEnv, HoverTaskConfig, randomisation_from_dict
 from flightstack.learning.hover_eval import evaluate_config
 from flightstack.learning.learning_curve import plot_learning_curve, save_curve_csv
 from flightstack.learning.ppo import chunk_seed, quad_model_from_config
 from flightstack.policy.mlp import Mlp
-from flightstack.policy.policy_file import load_policy, make_card, save_policy
+from flightstack.policy.policy_file import load_policy, save_policy
 
 EXPORT_TOLERANCE = 1e-5
 OBS_STD_FLOOR = 0.05          # features nearly constant in the first flights (the previous action) stay O(1)
@@ -273,10 +273,7 @@ def obs_statistics(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 def export_policy(actor: Normalised, h: HwangboConfig, env: HoverEnv, path: Path, name: str,
                   provenance: dict) -> dict:
     """Write the actor as a ``position..mixer`` policy file (its frozen normaliser is the card's)."""
-    card = make_card(name, SPAN, OUTPUT, builder=BUILDER, rate_hz=env.cfg.policy_rate_hz,
-                     obs_mean=actor.mean.tolist(), obs_std=actor.std.tolist(), scale=env.action_scale.tolist(),
-                     offset=env.action_offset.tolist(), hidden=h.hidden_dims, activation=h.activation,
-                     output_activation="tanh", provenance=provenance)
+    card = env.policy_card(name, actor.mean.tolist(), actor.std.tolist(), h.hidden_dims, h.activation, provenance)
     save_policy(path, card, actor.net)
     return card
 

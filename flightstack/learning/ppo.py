@@ -39,12 +39,12 @@ from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
-from flightstack.learning.hover_env import BUILDER, OUTPUT, SPAN, HoverEnv, HoverTaskConfig, randomisation_from_dict
+from flightstack.learning.hover_env import SPAN, HoverEnv, HoverTaskConfig, randomisation_from_dict
 from flightstack.learning.hover_eval import evaluate_config
 from flightstack.learning.learning_curve import plot_learning_curve, save_curve_csv
 from flightstack.learning.quad_model import QuadModel
 from flightstack.policy.mlp import Mlp
-from flightstack.policy.policy_file import load_policy, make_card, save_policy
+from flightstack.policy.policy_file import load_policy, save_policy
 
 #: rsl-rl's settings unless the config's [ppo] tables say otherwise
 DEFAULT_ALGORITHM = {"class_name": "PPO", "num_learning_epochs": 5, "num_mini_batches": 4, "clip_param": 0.2,
@@ -147,10 +147,8 @@ def export_actor(actor, actor_cfg: dict, env: HoverEnv, path: Path, name: str, p
     normaliser = actor.obs_normalizer
     mean = normaliser._mean.squeeze(0)
     std = normaliser._std.squeeze(0) + normaliser.eps
-    card = make_card(name, SPAN, OUTPUT, builder=BUILDER, rate_hz=env.cfg.policy_rate_hz,
-                     obs_mean=mean.tolist(), obs_std=std.tolist(), scale=env.action_scale.tolist(),
-                     offset=env.action_offset.tolist(), hidden=actor_cfg["hidden_dims"],
-                     activation=actor_cfg["activation"], output_activation="tanh", provenance=provenance)
+    card = env.policy_card(name, mean.tolist(), std.tolist(), actor_cfg["hidden_dims"], actor_cfg["activation"],
+                           provenance)
     net = Mlp(card["observation"]["size"], card["action"]["size"], card["architecture"]["hidden"],
               card["architecture"]["activation"], "tanh")
     net.layers.load_state_dict(actor.mlp.state_dict())     # same nn.Sequential numbering: Linear, act, …
