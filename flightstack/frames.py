@@ -85,6 +85,12 @@ def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Quat:
     ])
 
 
+def quat_tilt_rad(q: Quat) -> float:
+    """Angle between the body's down axis and the world's: the tilt from level, heading ignored."""
+    x, y = float(q[0]), float(q[1])
+    return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
+
+
 def quat_to_euler(q: Quat) -> tuple[float, float, float]:
     """(roll, pitch, yaw) in radians, Z-Y-X sequence."""
     x, y, z, w = q

@@ -17,10 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack.commander.modes import CopterMode
+from flightstack.frames import quat_tilt_rad
 from flightstack.params import ParamError
 from flightstack.policy.sources import load_policy_source
 from sitl.simulation import SimConfig, Simulation, WindConfig
-from sitl.throw import RECOVER_S, Throw, recovery_outcome, throw_by_setting, throw_physically, tilt_rad
+from sitl.throw import RECOVER_S, Throw, recovery_outcome, throw_by_setting, throw_physically
 
 HOVER_M = 10.0
 WIND = WindConfig(speed_mps=5.0, from_dir_deg=270.0, gust_mps=2.0)   # from the west, gusts 2 m/s (1σ)
@@ -202,6 +203,6 @@ def throw_trial(spec: ControllerSpec, seed: int, throw: Throw, settle_s: float, 
         outcome = recovery_outcome(sim.truth, touched)
         if outcome != "hit the ground" and not flew(sim, spec):
             outcome = "handed back to PID"
-        return {"outcome": outcome, "tilt_deg": math.degrees(tilt_rad(released.quat)),
+        return {"outcome": outcome, "tilt_deg": math.degrees(quat_tilt_rad(released.quat)),
                 "speed_mps": float(np.linalg.norm(released.vel_ned_mps)),
                 "rate_radps": float(np.linalg.norm(released.rate_frd_radps))}

@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from flightstack.control.attitude import attitude_error_rotvec
-from flightstack.frames import quat_from_euler, quat_to_dcm, quat_to_euler
+from flightstack.frames import quat_from_euler, quat_tilt_rad, quat_to_dcm, quat_to_euler
 from sitl.simulation import Simulation
 from sitl.vehicle import TruthState
 
@@ -58,11 +58,6 @@ def draw_throw(rng: np.random.Generator, tilt_max_rad: float = TILT_MAX_RAD, spe
 def thrown_attitude(throw: Throw, quat: np.ndarray) -> np.ndarray:
     """The throw's attitude from the present one ``quat``: its roll and pitch, the heading turned by its offset."""
     return quat_from_euler(throw.roll_rad, throw.pitch_rad, quat_to_euler(quat)[2] + throw.yaw_offset_rad)
-
-
-def tilt_rad(quat: np.ndarray) -> float:
-    """Angle between the body's down axis and the world's."""
-    return math.acos(max(-1.0, min(1.0, float(quat_to_dcm(quat)[2, 2]))))
 
 
 class Hand:
@@ -141,7 +136,7 @@ def recovery_outcome(truth: TruthState, touched_ground: bool) -> str:
     vehicle touched the ground since the throw."""
     if touched_ground:
         return "hit the ground"
-    if tilt_rad(truth.quat) >= LEVEL_MAX_RAD:
+    if quat_tilt_rad(truth.quat) >= LEVEL_MAX_RAD:
         return "not level"
     if np.linalg.norm(truth.vel_ned_mps) >= RECOVERED_SPEED_MPS:
         return "too fast"

@@ -14,13 +14,13 @@ import torch
 
 from flightstack.cli import main as cli_main
 from flightstack.control.attitude import attitude_error_rotvec
-from flightstack.frames import quat_from_euler
+from flightstack.frames import quat_from_euler, quat_tilt_rad
 from flightstack.params import default_store
 from policy_fixtures import linear_policy_file
 from scenario import fly_to_hover, make_sim
 from sitl.evaluate import METRICS, THROW_COLUMNS
 from sitl.eval_scenarios import step_metrics
-from sitl.throw import RECOVER_S, Throw, recovery_outcome, throw_physically, thrown_attitude, tilt_rad
+from sitl.throw import RECOVER_S, Throw, recovery_outcome, throw_physically, thrown_attitude
 from sitl.vehicle import TruthState
 
 THROW = Throw(math.radians(60.0), math.radians(-30.0), np.array([1.5, -1.0, 0.5]), np.array([1.0, -1.0, 0.5]))
@@ -116,7 +116,7 @@ def test_each_condition_of_the_recovery_test():
     assert recovery_outcome(TruthState(quat=level, on_ground=False), touched_ground=False) == "recovered"
     assert recovery_outcome(TruthState(quat=level), touched_ground=True) == "hit the ground"
     tilted = quat_from_euler(math.radians(16.0), 0.0, 1.0)
-    assert tilt_rad(tilted) == pytest.approx(math.radians(16.0))
+    assert quat_tilt_rad(tilted) == pytest.approx(math.radians(16.0))
     assert recovery_outcome(TruthState(quat=tilted), touched_ground=False) == "not level"
     fast = TruthState(quat=level, vel_ned_mps=np.array([0.3, 0.3, 0.3]))      # 0.52 m/s
     assert recovery_outcome(fast, touched_ground=False) == "too fast"

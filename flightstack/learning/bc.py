@@ -86,7 +86,7 @@ from flightstack.frames import quat_to_dcm
 from flightstack.logs.flight_log import read_flight_log
 from flightstack.params import ParamStore, default_store
 from flightstack.policy.mlp import Mlp
-from flightstack.policy.observations import BUILDERS, DEFAULT_BUILDER
+from flightstack.policy.observations import BUILDERS, DEFAULT_BUILDER, heading_matrix
 from flightstack.policy.policy_file import make_card, save_policy
 from flightstack.policy.span import Span, parse_span_name
 from flightstack.vehicle_state import VehicleState
@@ -256,7 +256,7 @@ def span_inputs(flight: Flight, first: str) -> list:
             if vel_sp[i, 2] in (-up_max, down_max) and math.isfinite(step[2]):
                 vff[2] = step[2]
             if not np.isfinite(vff).all() and obs_vel is not None and np.isfinite(obs_vel[i]).all():
-                vff = heading_to_ned(yaw[i]) @ obs_vel[i] + est_vel[i]
+                vff = heading_matrix(yaw[i]) @ obs_vel[i] + est_vel[i]
             if np.isfinite(vff).all():
                 accel = _line_accel(vff, prev_vff, pos, prev_pos, dt)
                 current = PositionSetpoint(pos.copy(), float(yaw[i]), vff, accel)
@@ -278,11 +278,6 @@ def _line_accel(vff: np.ndarray, prev_vff: np.ndarray, pos: np.ndarray, prev_pos
     if np.array_equal(pos, prev_pos):
         return -prev_vff / dt_s                            # braked to rest short of the goal
     return np.zeros(3)                                     # reached the goal (or a new hold)
-
-
-def heading_to_ned(yaw_rad: float) -> np.ndarray:
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def relabel(flight: Flight, span: Span, states: list | None = None, inputs: list | None = None) -> np.ndarray:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack.control.attitude import attitude_error_rotvec
-from flightstack.frames import GRAVITY_MPS2
+from flightstack.frames import GRAVITY_MPS2, quat_tilt_rad
 from flightstack.params import ParamStore
 from flightstack.policy.span import Span
 
@@ -88,8 +88,7 @@ def check_action(span: Span, action: np.ndarray, limits: ActionLimits) -> str | 
 
 def tilt_excess_rad(quat: np.ndarray, tilt_max_rad: float) -> float:
     """How far the body axis tilts from vertical beyond ``tilt_max_rad`` (0 within it), heading ignored."""
-    x, y = float(quat[0]), float(quat[1])
-    return max(0.0, math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))) - tilt_max_rad)
+    return max(0.0, quat_tilt_rad(quat) - tilt_max_rad)
 
 
 def attitude_error_angle_rad(quat: np.ndarray, quat_sp: np.ndarray) -> float:
