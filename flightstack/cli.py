@@ -98,6 +98,29 @@ def _mavlink_url(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+#: options whose value is a comma list that may start with a minus sign (a home south or west of 0°)
+_SIGNED_LIST_OPTIONS = ("--home", "--wind")
+
+
+def _join_signed_lists(argv: list[str]) -> list[str]:
+    """``--home -35.36,149.16,584`` as ``--home=-35.36,...``: argparse takes a word that starts with ``-`` and
+    is not a plain number for an option, so the usual way of writing a southern or western home fails."""
+    out: list[str] = []
+    it = iter(argv)
+    for word in it:
+        if word in _SIGNED_LIST_OPTIONS:
+            value = next(it, None)
+            if value is not None and value.startswith("-") and "," in value:
+                out.append(f"{word}={value}")
+                continue
+            out.append(word)
+            if value is not None:
+                out.append(value)
+            continue
+        out.append(word)
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flightstack", description=flightstack.__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"flightstack {flightstack.__version__}")
@@ -188,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser().parse_args(_join_signed_lists(sys.argv[1:] if argv is None else argv))
     if args.command == "sitl":
         return _run_sitl(args)
     if args.command == "export":

@@ -78,3 +78,14 @@ def test_kill_9_mid_flight_loses_at_most_one_second(tmp_path):
     assert log.truncated
     last_s = log.column("t_s")[-1]
     assert last_s >= sim_time_at_kill_s + 0.7 - 1.0 - 0.1
+
+
+@pytest.mark.parametrize("home", ["-35.363261,149.165230,584", "-35.363261,149.165230,584,353"])
+def test_home_south_or_west_in_the_plain_form(tmp_path, home):
+    """ArduPilot's default SITL home, written as ArduPilot users write it: ``--home -35.36,...`` (no ``=``)."""
+    out = run("sitl", "--speedup", "0", "--duration", "0.5", "--home", home, "--log-dir", str(tmp_path),
+              *QUIET_LINK)
+    assert out.returncode == 0, out.stderr
+    (folder,) = tmp_path.iterdir()
+    lat, lon, alt = (float(v) for v in home.split(",")[:3])
+    assert read_flight_log(folder).run["home"] == pytest.approx([lat, lon, alt])
