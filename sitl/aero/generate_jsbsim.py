@@ -43,6 +43,12 @@ EVAL_AIRSPEED_MPS = 20.0       # coefficients are speed-independent (no Reynolds
 RATE_STEP = 0.01               # nondimensional rate step of the central differences
 
 
+def _r(value: float, digits: int) -> float:
+    """``value`` as printed to ``digits`` decimals, a negative zero made positive: a table entry of −1e-12
+    (summation order differs between numpy builds) prints as 0.000000 wherever it is generated."""
+    return round(float(value), digits) + 0.0
+
+
 def helmbold_slope_per_rad(aspect_ratio: float) -> float:
     """Lifting-line (Helmbold) lift-curve slope of a finite surface, from a 2π section."""
     return 2.0 * math.pi * aspect_ratio / (2.0 + math.sqrt(aspect_ratio ** 2 + 4.0))
@@ -185,14 +191,15 @@ def build_tables(g: PlaneGeometry = PlaneGeometry()) -> AeroTables:
 
 
 def _table_1d(var: str, x: np.ndarray, y: np.ndarray, indent: str) -> str:
-    rows = "\n".join(f"{indent}    {xi:10.5f} {yi:12.6f}" for xi, yi in zip(x, y))
+    rows = "\n".join(f"{indent}    {_r(xi, 5):10.5f} {_r(yi, 6):12.6f}" for xi, yi in zip(x, y))
     return (f"{indent}<table>\n{indent}  <independentVar lookup=\"row\"> {var} </independentVar>\n"
             f"{indent}  <tableData>\n{rows}\n{indent}  </tableData>\n{indent}</table>")
 
 
 def _table_2d(row_var: str, col_var: str, rows: np.ndarray, cols: np.ndarray, z: np.ndarray, indent: str) -> str:
-    head = f"{indent}    {'':10s} " + " ".join(f"{c:10.5f}" for c in cols)
-    body = "\n".join(f"{indent}    {r:10.5f} " + " ".join(f"{v:10.6f}" for v in zr) for r, zr in zip(rows, z))
+    head = f"{indent}    {'':10s} " + " ".join(f"{_r(c, 5):10.5f}" for c in cols)
+    body = "\n".join(f"{indent}    {_r(r, 5):10.5f} " + " ".join(f"{_r(v, 6):10.6f}" for v in zr)
+                     for r, zr in zip(rows, z))
     return (f"{indent}<table>\n{indent}  <independentVar lookup=\"row\"> {row_var} </independentVar>\n"
             f"{indent}  <independentVar lookup=\"column\"> {col_var} </independentVar>\n"
             f"{indent}  <tableData>\n{head}\n{body}\n{indent}  </tableData>\n{indent}</table>")
