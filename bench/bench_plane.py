@@ -3,25 +3,31 @@
     python bench/bench_plane.py [--seconds 60] [--seeds 1,2,3] [--wind 5]
 
 Prints, from one run on this machine: the bare JSBSim step rate of the plane model (``FGFDMExec.run``
-with fixed controls, in level flight), the whole stack's real-time factor at --speedup 0 circling at
-100 m with MAVLink telemetry streaming to a connected client, their ratio, then the scenario mission of
-``sitl/plane_mission.py`` (take-off, a 400 m square at 100 m, two loiter turns, approach, landing) flown
-on the estimate per seed, in still air and in a crosswind with gusts: cross-track and height RMS on the
-square's legs, airspeed error, loiter radius error, touchdown distance and sink rate.
+with fixed controls, in level flight; the mean of a measurement before and one after the stack's), the
+whole stack's real-time factor at --speedup 0 circling at 100 m with MAVLink telemetry streaming to a
+connected client in another process (:mod:`telemetry_sink`), their ratio, the stack's CPU time per step
+(steadier than wall time on a shared machine) and where its time goes (cProfile shares by component),
+then the scenario mission of ``sitl/plane_mission.py`` (take-off, a 400 m square at 100 m, two loiter
+turns, approach, landing) flown on the estimate per seed, in still air and in a crosswind with gusts:
+cross-track and height RMS on the square's legs, airspeed error, loiter radius error, touchdown
+distance and sink rate.
 """
 
 from __future__ import annotations
 
 import argparse
-import socket
-import threading
+import cProfile
+import pstats
 import time
 
+from telemetry_sink import TelemetrySink
 
 from flightstack.navigation.mission import MissionType
 from sitl.plane_jsbsim import PlaneJsbsim
 from sitl.plane_mission import LEG_FROM, MissionRecorder, mission
 from sitl.simulation import SimConfig, Simulation, WindConfig
+
+PROFILE_S = 10.0                 # sim seconds of the circling flight profiled for the breakdown
 
 
 def bare_jsbsim_steps_per_s(seconds: float = 3.0) -> float:
@@ -37,23 +43,6 @@ def bare_jsbsim_steps_per_s(seconds: float = 3.0) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def telemetry_sink() -> tuple[socket.socket, threading.Event]:
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    sock.settimeout(0.2)
-    stop = threading.Event()
-
-    def drain() -> None:
-        while not stop.is_set():
-            try:
-                sock.recv(65536)
-            except OSError:
-                pass
-
-    threading.Thread(target=drain, daemon=True).start()
-    return sock, stop
-
-
 def circling_sim() -> Simulation:
     sim = Simulation(SimConfig(vehicle="plane", seed=1, speedup=0))
     ap = sim.autopilot
@@ -63,6 +52,31 @@ def circling_sim() -> Simulation:
     ap.arm()
     sim.wait_until(lambda: ap.tasks[ap.mode].done, 120)
     return sim
+
+
+def profile_shares(sim: Simulation, seconds: float) -> dict[str, float]:
+    """Shares of the lockstep step by component, from cProfile over ``seconds`` more of the flight."""
+    prof = cProfile.Profile()
+    prof.runcall(sim.run_for, seconds)
+    stats = pstats.Stats(prof)
+
+    def cumulative_s(suffix: str) -> float:
+        return sum(v[3] for k, v in stats.stats.items() if f"{k[0]}:{k[2]}".endswith(suffix))
+
+    total = cumulative_s("simulation.py:step")
+    parts = {
+        "estimator": cumulative_s("ins.py:update"),
+        "sensor health": cumulative_s("sensor_health.py:update"),
+        "plane control + navigation + modes": cumulative_s("autopilot.py:step"),
+        "JSBSim step + actuators": cumulative_s("plane_jsbsim.py:step"),
+        "truth extraction": cumulative_s("plane_jsbsim.py:truth"),
+        "sensors": cumulative_s("sensor_suite.py:sample"),
+        "battery + wind": cumulative_s("battery.py:step") + cumulative_s("wind.py:sample"),
+        "MAVLink endpoint": cumulative_s("endpoint.py:update"),
+    }
+    parts["plane control + navigation + modes"] -= parts["estimator"] + parts["sensor health"]
+    parts["lockstep loop + glue"] = total - sum(parts.values())
+    return {name: sec / total for name, sec in sorted(parts.items(), key=lambda kv: -kv[1])}
 
 
 def fly_mission(seed: int, wind_mps: float, gust_mps: float):
@@ -85,20 +99,31 @@ def main() -> None:
     ap.add_argument("--wind", type=float, default=5.0, help="crosswind m/s (gust σ a fifth of it)")
     args = ap.parse_args()
 
-    bare = bare_jsbsim_steps_per_s()
+    bare_before = bare_jsbsim_steps_per_s()
     sim = circling_sim()
-    sock, stop = telemetry_sink()
-    sim.attach_mavlink([f"udpout:127.0.0.1:{sock.getsockname()[1]}"])
+    sink = TelemetrySink()
+    sim.attach_mavlink([sink.url])
     steps_per_sim_s = 1e6 / sim.dt_us
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     sim.run_for(args.seconds)
-    rtf = args.seconds / (time.perf_counter() - t0)
+    wall_s, cpu_s = time.perf_counter() - t0, time.process_time() - cpu0
+    shares = profile_shares(sim, PROFILE_S)
     sim.close()
-    stop.set()
+    datagrams, nbytes = sink.close()
+    bare = 0.5 * (bare_before + bare_jsbsim_steps_per_s())
+    rtf = args.seconds / wall_s
+    steps = args.seconds * steps_per_sim_s
     print(f"bare JSBSim FGFDMExec.run:    {bare:9.0f} steps/s ({bare / steps_per_sim_s:6.1f}x real time at "
-          f"{steps_per_sim_s:.0f} Hz)")
+          f"{steps_per_sim_s:.0f} Hz, {1e6 / bare:.1f} us per step)")
     print(f"whole stack + telemetry {args.seconds:3.0f} s: {rtf * steps_per_sim_s:9.0f} steps/s ({rtf:6.1f}x real time, "
+          f"{1e6 * wall_s / steps:.1f} us per step, CPU {1e6 * cpu_s / steps:.1f} us; "
           f"{rtf * steps_per_sim_s / bare:.3f} of bare JSBSim; goal >= 50x)")
+    print(f"the client (another process) received {datagrams} datagrams, {nbytes} bytes in "
+          f"{args.seconds + PROFILE_S:.0f} sim s ({nbytes / (args.seconds + PROFILE_S):.0f} B per sim second)")
+    print(f"where the time goes (share of {PROFILE_S:.0f} s more of the same, profiled; "
+          "cProfile inflates small calls):")
+    for name, share in shares.items():
+        print(f"  {name:36s} {100 * share:5.1f} %")
 
     print(f"\nscenario mission (truth; legs from {LEG_FROM:.0%} of their length; loiter after half a turn):")
     print(f"{'case':>14} {'seed':>4} {'xtrack RMS':>10} {'height RMS':>10} {'aspd max':>8} {'aspd RMS':>8} "

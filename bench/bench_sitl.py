@@ -3,9 +3,10 @@
     python bench/bench_sitl.py [--seconds 60] [--state ekf|truth]
 
 Prints, from one run on this machine: bare ``mj_step`` rate, the stack's real-time factor for a hover
-at --speedup 0 without MAVLink and with telemetry streaming at default rates to a connected client (a
-loopback UDP socket drained by a thread), their ratios to bare MuJoCo (the stack's overhead per physics
-step), and where the time goes (shares of one profiled hover, by component).
+at --speedup 0 without MAVLink, with telemetry streaming at default rates to one connected client and to
+three (each a loopback UDP listener in a process of its own, as a ground station is: :mod:`telemetry_sink`),
+their ratios to bare MuJoCo (the stack's overhead per physics step) and CPU time per step (steadier than
+wall time on a shared machine), and where the time goes (shares of one profiled hover, by component).
 """
 
 from __future__ import annotations
@@ -13,14 +14,14 @@ from __future__ import annotations
 import argparse
 import cProfile
 import pstats
-import socket
-import threading
 import time
 
 import mujoco
+from telemetry_sink import TelemetrySink
 
 from sitl.quad_mujoco import QuadMujoco
 from sitl.simulation import SimConfig, Simulation
+
 
 def bare_mujoco_steps_per_s(seconds: float = 2.0) -> float:
     quad = QuadMujoco()
@@ -31,36 +32,6 @@ def bare_mujoco_steps_per_s(seconds: float = 2.0) -> float:
             mujoco.mj_step(m, d)
         n += 1000
     return n / (time.perf_counter() - t0)
-
-
-class TelemetryClient:
-    """A ground station that only listens: a loopback UDP socket drained by a background thread."""
-
-    def __init__(self) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.2)
-        self.datagrams = 0
-        self._stop = False
-        self._thread = threading.Thread(target=self._drain, daemon=True)
-        self._thread.start()
-
-    @property
-    def url(self) -> str:
-        return f"udpout:127.0.0.1:{self.sock.getsockname()[1]}"
-
-    def _drain(self) -> None:
-        while not self._stop:
-            try:
-                self.sock.recv(65536)
-                self.datagrams += 1
-            except OSError:
-                pass
-
-    def close(self) -> None:
-        self._stop = True
-        self._thread.join()
-        self.sock.close()
 
 
 def hovering_sim(state: str, log_dir: str) -> Simulation:
@@ -84,25 +55,32 @@ def main() -> None:
     args = ap.parse_args()
 
     mj_rate = bare_mujoco_steps_per_s()
-    client = TelemetryClient()
+    sinks = [TelemetrySink() for _ in range(4)]
     with_mavlink = hovering_sim(args.state, "/tmp/flightstack-bench-log-mavlink")
-    with_mavlink.attach_mavlink([client.url])
+    with_mavlink.attach_mavlink([sinks[0].url])
+    with_3 = hovering_sim(args.state, "/tmp/flightstack-bench-log-mavlink3")
+    with_3.attach_mavlink([s.url for s in sinks[1:]])
     sim = hovering_sim(args.state, "/tmp/flightstack-bench-log")
     steps_per_sim_s = 1e6 / sim.dt_us
     print(f"bare MuJoCo mj_step:          {mj_rate:10.0f} steps/s  ({mj_rate / steps_per_sim_s:7.1f}x real time at "
           f"{steps_per_sim_s:.0f} Hz, {1e6 / mj_rate:.1f} us per step)")
-    for label, s in (("whole stack", sim), ("  + MAVLink telemetry", with_mavlink)):
-        t0 = time.perf_counter()
+    steps = args.seconds * steps_per_sim_s
+    for label, s in (("whole stack", sim), ("  + MAVLink telemetry", with_mavlink), ("  + 3 clients", with_3)):
+        t0, cpu0 = time.perf_counter(), time.process_time()
         s.run_for(args.seconds)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
         rtf = args.seconds / wall
         stack_rate = rtf * steps_per_sim_s
         print(f"{label:22s} {args.seconds:3.0f} s: {stack_rate:10.0f} steps/s  ({rtf:7.1f}x real time, "
-              f"{1e6 / stack_rate:6.1f} us per step, {stack_rate / mj_rate:.3f} of bare MuJoCo, state={args.state})")
-    print(f"telemetry client received {client.datagrams} datagrams "
-          f"({client.datagrams / args.seconds:.0f} per sim second at default rates)")
+              f"{1e6 / stack_rate:6.1f} us per step, CPU {1e6 * cpu / steps:6.1f} us, "
+              f"{stack_rate / mj_rate:.3f} of bare MuJoCo, state={args.state})")
     with_mavlink.close()
-    client.close()
+    with_3.close()
+    datagrams, nbytes = sinks[0].close()
+    for sink in sinks[1:]:
+        sink.close()
+    print(f"telemetry client received {datagrams} datagrams, {nbytes} bytes "
+          f"({datagrams / args.seconds:.0f} datagrams, {nbytes / args.seconds:.0f} B per sim second at default rates)")
 
     prof = cProfile.Profile()
     prof.runcall(sim.run_for, 10.0)

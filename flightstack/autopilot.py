@@ -3,10 +3,11 @@
 Per cycle (the IMU rate, 400 Hz in SITL): estimator → sensor health → [at the navigation rate: land
 detection, failsafes, auto-disarm, the mode's flight task and the outer loops] → the inner loops and the
 actuator outputs. This base owns the estimator, sensor health, arming, the battery and estimator
-failsafes, events, parameters, the mission store, home and the command API the MAVLink endpoint calls;
-a vehicle (:class:`flightstack.copter.copter.Copter`, :class:`flightstack.plane.plane.Plane`) adds its
-modes (:class:`~flightstack.commander.mode_table.ModeTable`), flight tasks, control cascade, output
-mixing and land detection.
+failsafes, events, parameters, the mission store, home and the command API the MAVLink endpoint calls,
+the geofence (:mod:`flightstack.commander.geofence`) and the rally points RTL picks from
+(:mod:`flightstack.navigation.rally`); a vehicle (:class:`flightstack.copter.copter.Copter`,
+:class:`flightstack.plane.plane.Plane`) adds its modes (:class:`~flightstack.commander.mode_table.ModeTable`),
+flight tasks, control cascade, output mixing and land detection.
 
 Commands return a :class:`~flightstack.command_result.CommandResult` whose code is MAVLink's MAV_RESULT,
 and every event a pilot must know goes out on :attr:`events`. A command a vehicle does not fly (an
@@ -24,13 +25,17 @@ import numpy as np
 from flightstack.actuator_command import ActuatorCommand
 from flightstack.command_result import ACCEPTED, CommandResult, Result, denied
 from flightstack.commander.arming import prearm_failures
+from flightstack.commander.geofence import ACTIONS as FENCE_ACTIONS
+from flightstack.commander.geofence import GIVE_UP_DISTANCE_M, TYPE_CIRCLE, TYPE_POLYGON, Geofence, breaches
 from flightstack.commander.mode_table import ModeTable
 from flightstack.commander.sensor_health import SensorHealth
 from flightstack.commander.telemetry_view import NavOutput, OutputChannel, PositionTarget
 from flightstack.control.loop import ControlLoop
 from flightstack.estimation.estimator import Estimator
 from flightstack.events import EventBus, Severity
-from flightstack.navigation.mission import Cmd, MissionStore
+from flightstack.failure_injection import FailureInjector
+from flightstack.navigation.mission import Cmd, MissionStore, MissionType
+from flightstack.navigation.rally import best_return_point, rally_points_ned_m
 from flightstack.params import ParamStore
 from flightstack.pilot_input import PilotInput
 from flightstack.sensor_sample import SensorSample
@@ -69,6 +74,7 @@ class Autopilot:
         self.t_us = 0
         self.trace = np.zeros(len(self.trace_columns))
         self.nn = None                       # a loaded neural controller (vehicles that fly policies)
+        self.failure_injector: FailureInjector | None = None   # a simulator's; None on a real vehicle
         self._last_nav_us: int | None = None
         self._last_step_us: int | None = None
         self._nav_dt_s = 1.0 / NAV_RATE_HZ
@@ -80,6 +86,10 @@ class Autopilot:
         self._battery_level = 0              # 0 ok, 1 low failsafe taken, 2 critical failsafe taken
         self._ekf_failsafe = False
         self._yaw_resets_seen = 0
+        self.geofence = Geofence()
+        self.external_failsafes: set[str] = set()   # taken by trigger_failsafe, until cleared or the next arming
+        self._rally_key: tuple | None = None
+        self._rally_ned_m = np.zeros((0, 3))
 
     # ---------------------------------------------------------------- vehicle hooks
     @property
@@ -193,6 +203,52 @@ class Autopilot:
             self._failsafe("EKF failsafe: position estimate lost", 1)
         elif not estimator_bad:
             self._ekf_failsafe = False
+        self._check_fence(state)
+
+    # ---------------------------------------------------------------- geofence and rally points
+    def fence_distances(self, state: VehicleState) -> dict[str, float]:
+        """How far outside each enabled fence the vehicle is, metres
+        (:func:`~flightstack.commander.geofence.breaches`)."""
+        p, m = self.params, self.missions
+        shapes = self.geofence.shapes(m.items(MissionType.FENCE), m.version(MissionType.FENCE), self.estimator.origin)
+        return breaches(state.pos_ned_m, self.home_ned_m, int(p["FENCE_TYPE"]), p["FENCE_ALT_MAX"],
+                        p["FENCE_RADIUS"], shapes, horizontal=self.estimator.position_valid)
+
+    def _check_fence(self, state: VehicleState) -> None:
+        p = self.params
+        if not p["FENCE_ENABLE"]:
+            self.geofence.clear()
+            return
+        new = self.geofence.update(self.fence_distances(state), p["FENCE_MARGIN"])
+        if not new:
+            return
+        action = FENCE_ACTIONS[int(p["FENCE_ACTION"])]
+        if action == 2 and max(new.values()) > GIVE_UP_DISTANCE_M:
+            action = 1
+        self.events.emit(self.t_us, Severity.CRITICAL,
+                         "Fence breach: " + ", ".join(f"{k} {d:.1f} m outside" for k, d in new.items()))
+        mode = self._failsafe_mode(action) if action >= 1 else None
+        if mode is not None:
+            self._enter_mode(mode, "fence breach")
+
+    def fence_status(self) -> tuple[bool, bool, bool]:
+        """SYS_STATUS's MAV_SYS_STATUS_GEOFENCE bit: (present, enabled, healthy = not breached)."""
+        enabled = bool(self.params["FENCE_ENABLE"])
+        present = enabled or self.missions.count(MissionType.FENCE) > 0
+        return present, enabled, not (enabled and self.geofence.breached)
+
+    def return_point_ned_m(self) -> np.ndarray:
+        """Where RTL goes: home, or the best rally point (:func:`~flightstack.navigation.rally.best_return_point`)."""
+        m, origin = self.missions, self.estimator.origin
+        if origin is None or m.count(MissionType.RALLY) == 0:
+            return self.home_ned_m
+        key = (m.version(MissionType.RALLY), origin, tuple(self.home_ned_m))
+        if key != self._rally_key:
+            self._rally_key = key
+            self._rally_ned_m = rally_points_ned_m(m.items(MissionType.RALLY), origin, self.home_ned_m)
+        p = self.params
+        return best_return_point(self.state.pos_ned_m, self.home_ned_m, self._rally_ned_m, p["RALLY_LIMIT_KM"],
+                                 bool(p["RALLY_INCL_HOME"]))
 
     def _failsafe(self, why: str, action: int) -> None:
         """action: 0 report only, 1 land, 2 RTL (the vehicle says which mode flies each)."""
@@ -202,9 +258,15 @@ class Autopilot:
             self._enter_mode(mode, why)
 
     def trigger_failsafe(self, why: str, action: int) -> None:
-        """External failsafe (e.g. ground-station link lost), taken only while flying."""
+        """External failsafe (ground-station link, pilot input or offboard setpoints lost), taken only while
+        flying; it stays in :attr:`failsafe_active` until :meth:`clear_failsafe` or the next arming."""
         if self.armed and not self.landed:
+            self.external_failsafes.add(why)
             self._failsafe(why, action)
+
+    def clear_failsafe(self, why: str) -> None:
+        """What :meth:`trigger_failsafe` reported is over (the link or the input is back)."""
+        self.external_failsafes.discard(why)
 
     def _auto_disarm(self) -> None:
         delay = self.params["DISARM_DELAY"]
@@ -214,13 +276,30 @@ class Autopilot:
 
     @property
     def failsafe_active(self) -> bool:
-        """A battery or estimator failsafe has been taken (HEARTBEAT reports MAV_STATE_CRITICAL)."""
-        return self._battery_level > 0 or self._ekf_failsafe
+        """A battery, estimator, fence or external failsafe has been taken (HEARTBEAT: MAV_STATE_CRITICAL)."""
+        return (self._battery_level > 0 or self._ekf_failsafe or bool(self.geofence.breached)
+                or bool(self.external_failsafes))
 
     # ---------------------------------------------------------------- arming and modes
     def prearm_failures(self) -> list[str]:
-        return prearm_failures(self.params, self.health, self.estimator.converged, "", self.mode_table,
-                               self.mode, self.pilot)
+        fails = prearm_failures(self.params, self.health, self.estimator.converged, "", self.mode_table,
+                                self.mode, self.pilot)
+        if self.params["FENCE_ENABLE"] and self.params["ARMING_CHECK"]:
+            fails += self._fence_prearm()
+        return fails
+
+    def _fence_prearm(self) -> list[str]:
+        """ArduPilot's fence pre-arm checks, at the position the vehicle would arm at (its home to be)."""
+        m = self.missions
+        shapes = self.geofence.shapes(m.items(MissionType.FENCE), m.version(MissionType.FENCE), self.estimator.origin)
+        fails = [f"Fence: {why}" for why in shapes.problems]
+        if int(self.params["FENCE_TYPE"]) & (TYPE_CIRCLE | TYPE_POLYGON) and not self.estimator.position_valid:
+            fails.append("Fence requires position")
+        here = self.state.pos_ned_m
+        outside = breaches(here, here, int(self.params["FENCE_TYPE"]), self.params["FENCE_ALT_MAX"],
+                           self.params["FENCE_RADIUS"], shapes, horizontal=self.estimator.position_valid)
+        fails += [f"Vehicle breaching {name} fence" for name, d in outside.items() if d > 0]
+        return fails
 
     def arm(self, force: bool = False) -> CommandResult:
         if self.armed:
@@ -234,6 +313,8 @@ class Autopilot:
         self.armed = True
         self._armed_at_us = self.t_us
         self._battery_level = 0
+        self.geofence.clear()
+        self.external_failsafes.clear()
         self.home_ned_m = self.state.pos_ned_m.copy()
         self._on_arm()
         self.tasks[self.mode].activate(self._context())
@@ -345,6 +426,19 @@ class Autopilot:
         """MISSION_SET_CURRENT: continue the mission at item ``seq`` (at once when in AUTO)."""
         why = self.auto.set_current(seq)
         return denied(why) if why else ACCEPTED
+
+    # ---------------------------------------------------------------- failure injection
+    def inject_failure(self, unit: int, failure_type: int, instance: int) -> CommandResult:
+        """MAV_CMD_INJECT_FAILURE: DENIED unless ``SYS_FAILURE_EN``, UNSUPPORTED without a simulator."""
+        if not self.params["SYS_FAILURE_EN"]:
+            self.events.emit(self.t_us, Severity.WARNING, "Failure injection disabled (SYS_FAILURE_EN 0)")
+            return denied("failure injection disabled (SYS_FAILURE_EN)")
+        if self.failure_injector is None:
+            return CommandResult(Result.UNSUPPORTED, "no failure injection on this vehicle")
+        result = self.failure_injector.inject(unit, failure_type, instance)
+        if result.ok:
+            self.events.emit(self.t_us, Severity.WARNING, f"Failure injected: {result.reason}")
+        return result
 
     # ---------------------------------------------------------------- neural policy
     @property

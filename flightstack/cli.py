@@ -132,6 +132,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="seed of every noise source")
     s.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT_M[,HEADING_DEG]",
                    help="home position (AMSL) and the heading the vehicle starts at (a plane: its runway)")
+    s.add_argument("--launch", choices=("runway", "hand"), default="runway",
+                   help="plane: start on the runway, or held by hand and thrown a moment after arming "
+                        "(fly it with TKOFF_THR_MINACC > 0)")
     s.add_argument("--duration", type=_positive, default=None, metavar="S", help="stop after S sim seconds")
     s.add_argument("--log-dir", default="logs", metavar="DIR",
                    help="folder for this run's flight log (a timestamped subfolder is made)")
@@ -207,6 +210,14 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("logs", metavar="LOGS", nargs="+", type=Path,
                    help="flightstack log folders (or a folder of them, e.g. a corpus) and/or MAVLink .tlog files")
     d.add_argument("--out", required=True, type=Path, help="the Parquet file to write")
+    from flightstack.mission_cli import add_parser as add_mission_parser
+    add_mission_parser(sub)
+    from flightstack.log_export import add_parser as add_log_parser
+    from flightstack.plots.cli import add_parser as add_plot_parser
+    from flightstack.render.cli import add_parser as add_render_parser
+    add_plot_parser(sub)
+    add_render_parser(sub)
+    add_log_parser(sub)
     return parser
 
 
@@ -230,6 +241,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "dataset":
         from flightstack.learning.dataset import run_dataset
         return run_dataset(args)
+    if args.command == "mission":
+        from flightstack.mission_cli import run_mission
+        return run_mission(args)
+    if args.command == "plot":
+        from flightstack.plots.cli import run_plot
+        return run_plot(args)
+    if args.command == "render":
+        from flightstack.render.cli import run_render
+        return run_render(args)
+    if args.command == "log":
+        from flightstack.log_export import run_log
+        return run_log(args)
     return 2
 
 

@@ -6,6 +6,7 @@ ArduPilot's centi-units. MAVLink exposes this table in declaration order; the or
 
 from __future__ import annotations
 
+from flightstack.commander.failsafe_params import FAILSAFE_PARAMS
 from flightstack.estimation.ins_params import INS_PARAMS
 from flightstack.mavlink.mavlink_params import MAVLINK_PARAMS
 from flightstack.params import ParamDef as P
@@ -79,6 +80,13 @@ NAVIGATION_PARAMS = [
     P("GUID_TIMEOUT", 3.0, 0.1, 60.0, "s", "GUIDED velocity/attitude target timeout (then hold)"),
 ]
 
+#: off by default, as PX4's actuator failure check: an external push (a throw, a collision, a hand catch)
+#: held for LOSS_HOLD_S reads like a dead rotor to the detector (flightstack/copter/control/motor_failure.py)
+MOTOR_FAILURE_PARAMS = [
+    P("FD_ACT_EN", 0, 0, 1, "", "motor failure detection: a rotor giving no thrust → LAND on the other two, "
+      "yaw spinning (0 off, 1 on)", integer=True),
+]
+
 COMMANDER_PARAMS = [
     P("ARMING_CHECK", 1, 0, 1, "", "run pre-arm checks (0 skip, 1 all)", integer=True),
     P("DISARM_DELAY", 10.0, 0.0, 127.0, "s", "auto-disarm after this long landed and idle (0 off)"),
@@ -89,12 +97,15 @@ COMMANDER_PARAMS = [
     P("BATT_FS_LOW_ACT", 2, 0, 2, "", "low-battery action: 0 none, 1 LAND, 2 RTL", integer=True),
     P("BATT_FS_CRT_ACT", 1, 0, 2, "", "critical-battery action: 0 none, 1 LAND, 2 RTL", integer=True),
     P("EKF_FS_ACT", 1, 0, 1, "", "estimator-failure action: 0 none, 1 LAND", integer=True),
+    P("SYS_FAILURE_EN", 0, 0, 1, "", "accept MAV_CMD_INJECT_FAILURE (0 refused, 1 on; needs a simulator)",
+      integer=True),
 ]
 
 
 def all_params() -> list[P]:
     """The whole table: control, navigation, commander, then each subsystem's own declarations."""
-    return CONTROL_PARAMS + NAVIGATION_PARAMS + COMMANDER_PARAMS + INS_PARAMS + MAVLINK_PARAMS + NN_PARAMS
+    return CONTROL_PARAMS + NAVIGATION_PARAMS + COMMANDER_PARAMS + INS_PARAMS + MAVLINK_PARAMS + NN_PARAMS \
+        + FAILSAFE_PARAMS + MOTOR_FAILURE_PARAMS
 
 
 PARAMS = all_params()

@@ -41,17 +41,32 @@ class ParamStore:
 
     def __init__(self, defs: Iterable[ParamDef], path: str | os.PathLike | None = None):
         self._defs: dict[str, ParamDef] = {}
-        for d in defs:
-            if d.name in self._defs:
-                raise ValueError(f"parameter {d.name} declared twice")
-            self._defs[d.name] = d
-        self._names = list(self._defs)
-        self._values = {n: float(d.default) for n, d in self._defs.items()}
+        self._names: list[str] = []
+        self._values: dict[str, float] = {}
+        self._declare(defs)
         self._listeners: list[Callable[[str, float], None]] = []
         self._guards: dict[str, Callable[[float], str | None]] = {}
         self.path = Path(path) if path is not None else None
         if self.path is not None and self.path.exists():
             self.load(self.path)
+
+    def _declare(self, defs: Iterable[ParamDef]) -> list[str]:
+        names = []
+        for d in defs:
+            if d.name in self._defs:
+                raise ValueError(f"parameter {d.name} declared twice")
+            self._defs[d.name] = d
+            self._values[d.name] = float(d.default)
+            names.append(d.name)
+        self._names += names
+        return names
+
+    def register(self, defs: Iterable[ParamDef]) -> None:
+        """Append parameters another component declares (the simulator's ``SIM_*``, as ArduPilot SITL's sit
+        in the vehicle's list), after the table's; their values in the parameter file are applied."""
+        names = self._declare(defs)
+        if self.path is not None and self.path.exists():
+            self.load(self.path, only=frozenset(names))
 
     def __len__(self) -> int:
         return len(self._names)
@@ -115,9 +130,10 @@ class ParamStore:
     def as_dict(self) -> dict[str, float]:
         return dict(self._values)
 
-    def load(self, path: str | os.PathLike) -> list[str]:
-        """Apply a ``.parm`` file. Unknown names and bad values are skipped; their complaints are
-        returned so the caller can report them. Nothing is applied if the file cannot be read."""
+    def load(self, path: str | os.PathLike, only: frozenset[str] | None = None) -> list[str]:
+        """Apply a ``.parm`` file (only the names in ``only``, if given). Unknown names and bad values are
+        skipped; their complaints are returned so the caller can report them. Nothing is applied if the
+        file cannot be read."""
         problems: list[str] = []
         text = Path(path).read_text()
         for lineno, raw in enumerate(text.splitlines(), 1):
@@ -127,6 +143,8 @@ class ParamStore:
             parts = line.replace(",", " ").split()
             if len(parts) < 2:
                 problems.append(f"{path}:{lineno}: expected 'NAME VALUE'")
+                continue
+            if only is not None and parts[0] not in only:
                 continue
             try:
                 self.set(parts[0], float(parts[1]), persist=False)

@@ -25,6 +25,8 @@ DEMOS = {"quad": HoverDemo, "plane": CircuitDemo}
 
 #: the policy ``--controller neural`` flies when no ``--policy`` is given (models/policies/README.md)
 DEFAULT_POLICY_PATH = Path(__file__).resolve().parent.parent / "models" / "policies" / "default.pt"
+#: the same per vehicle: the plane's is its attitude policy (models/policies/plane_attitude.md)
+DEFAULT_POLICIES = {"quad": DEFAULT_POLICY_PATH, "plane": DEFAULT_POLICY_PATH.with_name("plane_attitude.pt")}
 
 
 def policy_path_from_args(args: argparse.Namespace) -> Path | None:
@@ -35,10 +37,11 @@ def policy_path_from_args(args: argparse.Namespace) -> Path | None:
     if args.policy is not None:
         return Path(args.policy)
     if args.controller == "neural":
-        if not DEFAULT_POLICY_PATH.is_file():
+        default = DEFAULT_POLICIES[args.vehicle]
+        if not default.is_file():
             raise ValueError(f"--controller neural without --policy needs the shipped default policy "
-                             f"{DEFAULT_POLICY_PATH}, which is missing: give --policy FILE")
-        return DEFAULT_POLICY_PATH
+                             f"{default}, which is missing: give --policy FILE")
+        return default
     return None
 
 
@@ -55,7 +58,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
     wind = WindConfig(*args.wind) if args.wind else WindConfig()
     home = args.home or DEFAULT_HOME
     return SimConfig(vehicle=args.vehicle, seed=args.seed, home=tuple(home[:3]),
-                     heading_deg=home[3] if len(home) > 3 else 0.0,
+                     heading_deg=home[3] if len(home) > 3 else 0.0, launch=args.launch,
                      speedup=args.speedup, duration_s=args.duration, log_dir=log_dir, wind=wind,
                      state_source=args.state, params_path=args.params, policy_path=policy_path_from_args(args),
                      policy=raptor_from_args(args), policy_span=args.policy_span, controller=args.controller)

@@ -36,6 +36,11 @@ Truth, in flightstack's flat-earth conventions:
   Left over: ``pos_ned_m`` is the flat-earth map of the geodetic position, so its rate differs from
   ``vel_ned_mps`` by ~1e-4 of the speed per km flown north (the cos-latitude scale of east).
 
+Launch. ``launch="runway"`` (default): at rest on the wheels. ``launch="hand"``: held still by a
+thrower's hand (:mod:`sitl.hand_launch`, a force in ``external_reactions/hand``) at HOLD_HEIGHT_M, wings
+level, nose slightly up, and thrown a moment after the autopilot arms; the throw is drawn from the
+``reset`` generator (or given), so the same seed throws the same way.
+
 The hot path writes and reads JSBSim property nodes held from the start (a node access costs ~0.1 µs,
 a by-name lookup more) and does the arithmetic on Python floats.
 """
@@ -52,6 +57,7 @@ import numpy as np
 
 from flightstack.actuator_command import ActuatorCommand
 from flightstack.frames import GRAVITY_MPS2, earth_radii_m
+from sitl.hand_launch import HOLD_HEIGHT_M, Hand, HandThrow, draw_hand_throw
 from sitl.home import DEFAULT_HOME
 from sitl.vehicle import TruthState
 
@@ -62,6 +68,8 @@ SETTLE_S = 2.0                  # reset() lets the vehicle settle on its gear fo
 FT_M = 0.3048
 SLUG_KG = 14.593903
 HP_W = 745.69987
+LBF_N = 4.4482216
+LAUNCHES = ("runway", "hand")
 RPM_RADPS = 2.0 * math.pi / 60.0
 _MIN_SPIN_RADPS = 1.0           # below this JSBSim turns power into torque as if ω were 1 rad/s
 
@@ -146,7 +154,8 @@ def _clip(x: float, lo: float, hi: float) -> float:
 
 class PlaneJsbsim:
     """The JSBSim plane as a :class:`sitl.vehicle.Vehicle`, on a runway at ``home`` facing
-    ``runway_heading_deg`` (true, clockwise from north)."""
+    ``runway_heading_deg`` (true, clockwise from north), or held there by hand (``launch="hand"``;
+    ``throw`` fixes the throw, else ``reset`` draws it)."""
 
     name = "plane"
     motor_count = 1
@@ -154,7 +163,14 @@ class PlaneJsbsim:
     physics_dt_us = PHYSICS_DT_US
 
     def __init__(self, home: tuple[float, float, float] = DEFAULT_HOME, runway_heading_deg: float = 0.0,
-                 model_dir: str | Path | None = None):
+                 model_dir: str | Path | None = None, launch: str = "runway", throw: HandThrow | None = None):
+        if launch not in LAUNCHES:
+            raise ValueError(f"unknown launch {launch!r}; choose from {', '.join(LAUNCHES)}")
+        self.launch = launch
+        self._engine_mul = 1.0                    # fault injection: the motor's share of its shaft power
+        self._given_throw = throw
+        self.throw = throw if throw is not None or launch != "hand" else draw_hand_throw(np.random.default_rng(0))
+        self.hand: Hand | None = None
         self.home = (float(home[0]), float(home[1]), float(home[2]))
         self.runway_heading_deg = float(runway_heading_deg)
         self._model_dir = Path(model_dir) if model_dir is not None else DEFAULT_MODEL_DIR
@@ -173,8 +189,11 @@ class PlaneJsbsim:
     # --- Vehicle protocol -------------------------------------------------------------------------
 
     def reset(self, rng: np.random.Generator) -> None:
-        """At rest on its wheels at home on a fresh JSBSim instance, prop stopped, brakes on, full supply
-        voltage, t = 0. The start is the same every time, so ``rng`` is not drawn from."""
+        """At rest on its wheels (or in the hand) at home on a fresh JSBSim instance, prop stopped, brakes
+        on, full supply voltage, t = 0. Only a hand launch without a given throw draws from ``rng`` (the
+        throw); a runway start is the same every time."""
+        if self.launch == "hand" and self._given_throw is None:
+            self.throw = draw_hand_throw(rng)
         self._settle()
 
     def step(self, command: ActuatorCommand, wind_ned_mps: np.ndarray) -> None:
@@ -182,7 +201,7 @@ class PlaneJsbsim:
         u = _clip(float(command.motor[0]), 0.0, 1.0) if command.armed else 0.0
         omega = self._rpm.get_double_value() * RPM_RADPS
         p_max = self._p_max_w
-        power_w = u * u * u * self._p_top_w
+        power_w = u * u * u * self._p_top_w * self._engine_mul
         torque_cap_w = self._tau_max * (omega if omega > _MIN_SPIN_RADPS else _MIN_SPIN_RADPS)
         if power_w > torque_cap_w:
             power_w = torque_cap_w
@@ -205,6 +224,8 @@ class PlaneJsbsim:
         wind_n.set_double_value(wn / FT_M)
         wind_e.set_double_value(we / FT_M)
         wind_d.set_double_value(wd / FT_M)
+        if self.hand is not None:
+            self._push(command.armed)
         self._fdm.run()
         self._steps += 1
 
@@ -262,6 +283,13 @@ class PlaneJsbsim:
         s = min(1.0, max(0.0, voltage_v / self.params.motor_nominal_voltage_v))
         self._p_top_w = self._p_max_w * s * s * s
 
+    def set_thrust_scale(self, scale: tuple[float, ...]) -> None:
+        """Fault injection (SIM_ENGINE_FAIL / SIM_ENGINE_MUL): the motor gives ``scale[0]`` of its shaft
+        power (from the next step); 0 is an engine out."""
+        if len(scale) != 1 or not 0.0 <= scale[0] <= 1.0:
+            raise ValueError("thrust scale: one factor in [0, 1]")
+        self._engine_mul = float(scale[0])
+
     # --- helpers for tests -------------------------------------------------------------------------
 
     @property
@@ -279,6 +307,21 @@ class PlaneJsbsim:
 
     # --- internals ---------------------------------------------------------------------------------
 
+    def _push(self, armed: bool) -> None:
+        """The hand's force for the coming step, from the state after the last."""
+        lat, lon, alt_ft, vn, ve, vd = [n.get_double_value() for n in self._read[:6]]
+        lat0, lon0, alt0 = self.home
+        pos = ((lat - lat0) * self._m_per_deg_n, (lon - lon0) * self._m_per_deg_e, alt0 - alt_ft * FT_M)
+        fn, fe, fd = self.hand.force_ned_n(self._steps * PHYSICS_DT_US * 1e-6, armed, pos,
+                                           (vn * FT_M, ve * FT_M, vd * FT_M), self._gravity.get_double_value() * FT_M)
+        magnitude = math.sqrt(fn * fn + fe * fe + fd * fd)
+        hx, hy, hz, hmag = self._hand_nodes
+        if magnitude > 0.0:
+            hx.set_double_value(fn / magnitude)
+            hy.set_double_value(fe / magnitude)
+            hz.set_double_value(fd / magnitude)
+        hmag.set_double_value(magnitude / LBF_N)
+
     def _settle(self) -> None:
         self._fdm = fdm = _load_fdm(self._model_dir)
         self.params = p = _read_params(fdm, self._model_dir)
@@ -291,12 +334,20 @@ class PlaneJsbsim:
         for name in ("ic/u-fps", "ic/v-fps", "ic/w-fps", "ic/p-rad_sec", "ic/q-rad_sec", "ic/r-rad_sec",
                      "ic/phi-deg", "ic/theta-deg"):
             fdm[name] = 0.0
+        if self.launch == "hand":
+            fdm["ic/h-agl-ft"] = HOLD_HEIGHT_M / FT_M
+            fdm["ic/theta-deg"] = math.degrees(self.throw.pitch_rad)
         if not fdm.run_ic():
             raise RuntimeError("JSBSim rejected the initial conditions")
         pm = fdm.get_property_manager()
         self._write = tuple(pm.get_node(n) for n in _WRITE)
         self._read = tuple(pm.get_node(n) for n in _READ)
         self._rpm = pm.get_node("propulsion/engine/propeller-rpm")
+        self._gravity = pm.get_node("accelerations/gravity-ft_sec2")
+        self._hand_nodes = tuple(pm.get_node(f"external_reactions/hand/{n}") for n in ("x", "y", "z", "magnitude"))
+        self.hand = None
+        if self.launch == "hand":
+            self.hand = Hand(self.throw, (0.0, 0.0, -HOLD_HEIGHT_M), math.radians(self.runway_heading_deg), p.mass_kg)
         self._p_max_w = self._p_top_w = p.max_shaft_power_w
         self._tau_max = p.esc_torque_limit_nm
         self._shaft_power_w = 0.0
@@ -306,3 +357,5 @@ class PlaneJsbsim:
         for _ in range(round(SETTLE_S * 1e6 / PHYSICS_DT_US)):
             self.step(idle, still)
         self._steps = 0
+        if self.hand is not None:           # the settle's hold, forgotten
+            self.hand = Hand(self.throw, self.hand.hold_ned_m, math.radians(self.runway_heading_deg), p.mass_kg)

@@ -23,6 +23,7 @@ LOITER_SEQ = 6
 LAND_SEQ = 9
 LEG_SEQS = (3, 4, 5)            # the square's three legs from corner to corner (the first is a capture)
 LEG_FROM = 0.3                  # tracking is scored from this fraction of a leg on (after the capture)
+LOITER_CAPTURE_M = 1.0          # the loiter is scored once the vehicle has come this close to its circle
 
 
 def mission(home: tuple[float, float, float]) -> list[MissionItem]:
@@ -71,8 +72,11 @@ def tracking(t_s, seq, pos_ned_m, vel_ned_mps, airspeed_mps, on_ground) -> Track
     loiter = np.flatnonzero(seq == LOITER_SEQ)
     if loiter.size == 0 or cross.size == 0:
         raise AssertionError("the square or the loiter was never flown")
-    loiter = loiter[t_s[loiter] - t_s[loiter[0]] > 25.0]          # from capture on (half a turn)
     radius = np.hypot(pos_ned_m[loiter, 0] - LOITER_NE_M[0], pos_ned_m[loiter, 1] - LOITER_NE_M[1])
+    reached = np.flatnonzero(np.abs(radius - LOITER_RADIUS_M) < LOITER_CAPTURE_M)
+    if reached.size == 0:
+        raise AssertionError("the loiter circle was never reached")
+    radius = radius[reached[0]:]                                 # from the capture on
     landing = np.flatnonzero((seq == LAND_SEQ) & on_ground)      # first contact of the landing (a bounce after)
     if landing.size == 0 or landing[0] == 0:
         raise AssertionError("no touchdown in the landing")

@@ -13,8 +13,11 @@ Per physics step (RotorS model): each rotor's speed follows its command through 
 (exact exponential discretisation, spin-up and spin-down time constants), gives thrust ``k_f ω²`` along
 body up and reaction torque ``k_m T`` opposite to its spin (actuator gear), rotor drag ``-|ω| c_d v⊥`` and
 rolling moment ``-|ω| c_rm v⊥`` (``v⊥`` the air-relative body velocity perpendicular to the rotor axis,
-taken at the centre of mass), plus fuselage drag ``-½ ρ CdA |v_air| v_air``. Air-relative velocity is
-vehicle velocity minus wind. All vehicle figures come from ``models/hummingbird/hummingbird.xml``.
+taken at the centre of mass), plus fuselage drag ``-½ ρ CdA |v_air| v_air``. In yaw the rotor drag is
+taken at each rotor hub, which moves at ``r l`` round the centre of mass (RotorS applies the drag at each
+rotor link's own velocity): ``-Σ|ω_i| c_d l² r`` about body z, the damping that bounds the spin of a
+vehicle flying on two same-handed rotors. Air-relative velocity is vehicle velocity minus wind. All
+vehicle figures come from ``models/hummingbird/hummingbird.xml``.
 
 Truth's specific force is ``Rᵀ (a − g)`` from MuJoCo's constrained acceleration ``qacc`` (contact
 forces included), which is what an accelerometer sensor would report without a sensor pass per step.
@@ -182,7 +185,7 @@ class QuadMujoco:
         self._qacc = d.qacc[vadr:vadr + 3]
         self._xmat = d.xmat[base]
         names = [f"thrust{i}" for i in range(ROTOR_COUNT)] + ["drag_fx", "drag_fy", "drag_fz", "roll_mx",
-                                                               "roll_my"]
+                                                               "roll_my", "drag_mz"]
         act = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in names]
         if act != list(range(len(names))) or m.nu != len(names):
             raise ValueError(f"MJCF actuators must be exactly {names}, in that order")
@@ -192,8 +195,10 @@ class QuadMujoco:
         self._alpha_up = -math.expm1(-p.physics_dt_s / p.motor_tau_up_s)
         self._alpha_down = -math.expm1(-p.physics_dt_s / p.motor_tau_down_s)
         self._kf = p.thrust_coeff
+        self._kf_rotor = (p.thrust_coeff,) * ROTOR_COUNT    # per rotor: k_f × its thrust multiplier
         self._cd = p.rotor_drag_coeff
         self._crm = p.rolling_moment_coeff
+        self._cd_yaw = p.rotor_drag_coeff * p.arm_length_m ** 2
         self._half_rho_cda = 0.5 * p.air_density_kgpm3 * p.fuselage_cda_m2
         self._power_per_t15 = 1.0 / (math.sqrt(2.0 * p.air_density_kgpm3 * p.rotor_disc_area_m2)
                                      * p.rotor_figure_of_merit * p.motor_efficiency)
@@ -272,6 +277,13 @@ class QuadMujoco:
 
     # --- helpers for tests and learning ------------------------------------------------------------
 
+    def set_thrust_scale(self, scale: tuple[float, ...]) -> None:
+        """Fault injection: rotor ``i`` gives ``scale[i]`` of its thrust (and reaction torque) at any speed —
+        a damaged propeller or a weak motor; 0 is a dead rotor (SIM_ENGINE_FAIL / SIM_ENGINE_MUL)."""
+        if len(scale) != ROTOR_COUNT or not all(0.0 <= s <= 1.0 for s in scale):
+            raise ValueError(f"thrust scale: {ROTOR_COUNT} factors in [0, 1]")
+        self._kf_rotor = tuple(self._kf * float(s) for s in scale)
+
     @property
     def rotor_speed_radps(self) -> np.ndarray:
         return np.array(self._omega)
@@ -296,11 +308,12 @@ class QuadMujoco:
 
     def _apply_forces(self) -> None:
         """Write thrusts and the drag wrench (body FLU) for the current rotor speeds, kinematics and wind."""
-        ctrl, kf = self._ctrl, self._kf
+        ctrl = self._ctrl
+        k0, k1, k2, k3 = self._kf_rotor
         w0, w1, w2, w3 = self._omega
-        self._thrust = t = (kf * w0 * w0, kf * w1 * w1, kf * w2 * w2, kf * w3 * w3)
+        self._thrust = t = (k0 * w0 * w0, k1 * w1 * w1, k2 * w2 * w2, k3 * w3 * w3)
         ctrl[0], ctrl[1], ctrl[2], ctrl[3] = t
-        vx, vy, vz, _, _, _ = self._qvel.tolist()
+        vx, vy, vz, _, _, rz = self._qvel.tolist()
         wx, wy, wz = self._wind_mj
         ax, ay, az = vx - wx, vy - wy, vz - wz
         r0, r1, r2, r3, r4, r5, r6, r7, r8 = self._xmat.tolist()
@@ -316,6 +329,7 @@ class QuadMujoco:
         ctrl[6] = -k_fuselage * bz
         ctrl[7] = -k_roll * bx
         ctrl[8] = -k_roll * by
+        ctrl[9] = -speed_sum * self._cd_yaw * rz       # rotor drag of the hubs' motion in yaw
 
     def _settle(self) -> None:
         m, d = self.model, self.data

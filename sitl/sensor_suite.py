@@ -9,6 +9,7 @@ never changes another's noise.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -82,9 +83,10 @@ def next_due_us(due_us: int, period_us: int, t_us: int) -> int:
 
 class SensorSuite:
     """Sensors of one vehicle. ``imu``, ``gps``, ``baro``, ``mag``, ``airspeed`` and ``battery`` are exposed
-    for fault injection (e.g. ``suite.gps.inject_glitch(...)``, ``suite.mag.bias_gauss[:] = ...``)."""
+    for fault injection (e.g. ``suite.gps.inject_glitch(...)``, ``suite.mag.bias_gauss[:] = ...``);
+    ``fault``, when set, edits every sample before it is returned (``sitl.faults``' SIM_* sensor faults)."""
 
-    __slots__ = ("config", "imu", "gps", "baro", "mag", "airspeed", "battery",
+    __slots__ = ("config", "imu", "gps", "baro", "mag", "airspeed", "battery", "fault",
                  "_baro_due_us", "_mag_due_us", "_airspeed_due_us", "_battery_due_us")
 
     def __init__(self, config: SensorConfig, home: tuple[float, float, float], rng: np.random.Generator,
@@ -99,6 +101,7 @@ class SensorSuite:
         self.mag = Mag(config.mag, mag_rng)
         self.airspeed = AirspeedSensor(config.airspeed, home_alt_m, airspeed_rng)
         self.battery = BatteryMonitor(config.battery, battery_rng)
+        self.fault: Callable[[SensorSample, TruthState], None] | None = None
         self._baro_due_us = 0
         self._mag_due_us = 0
         self._airspeed_due_us = 0 if config.airspeed.enabled else _NEVER_US
@@ -122,4 +125,7 @@ class SensorSuite:
         if t_us >= self._battery_due_us and battery is not None:
             self._battery_due_us = next_due_us(self._battery_due_us, self.battery.period_us, t_us)
             battery_sample = self.battery.measure(battery)
-        return SensorSample(t_us, self.imu.read(truth), gps, baro, mag, battery_sample, airspeed)
+        sample = SensorSample(t_us, self.imu.read(truth), gps, baro, mag, battery_sample, airspeed)
+        if self.fault is not None:
+            self.fault(sample, truth)
+        return sample

@@ -37,6 +37,7 @@ from flightstack.logs.flight_log import FlightLogWriter
 from flightstack.params import ParamStore, default_store
 from flightstack.sensor_sample import SensorSample
 from sitl.battery import Battery
+from sitl.faults import SimFaults
 from sitl.home import DEFAULT_HOME
 from sitl.quad_mujoco import QuadMujoco
 from sitl.sensor_suite import SensorConfig, SensorSuite
@@ -63,6 +64,7 @@ class SimConfig:
     seed: int = 0
     home: tuple[float, float, float] = DEFAULT_HOME
     heading_deg: float = 0.0                   # the vehicle's heading at rest (a plane's runway), true north
+    launch: str = "runway"                     # a plane's start: "runway" or "hand" (held, thrown after arming)
     speedup: float = 1.0
     duration_s: float | None = None
     log_dir: str | Path | None = None
@@ -86,7 +88,7 @@ class VehicleKind:
 
 def _plane(config: SimConfig) -> Vehicle:
     from sitl.plane_jsbsim import PlaneJsbsim          # JSBSim loads only when a plane flies
-    return PlaneJsbsim(config.home, config.heading_deg)
+    return PlaneJsbsim(config.home, config.heading_deg, launch=config.launch)
 
 
 def _plane_autopilot(params: ParamStore, estimator) -> Autopilot:
@@ -112,6 +114,8 @@ class Simulation:
         self.config = config = config or SimConfig(**overrides)
         if config.vehicle not in VEHICLES:
             raise ValueError(f"unknown vehicle {config.vehicle!r}; choose from {sorted(VEHICLES)}")
+        if config.launch != "runway" and config.vehicle != "plane":
+            raise ValueError(f"launch {config.launch!r} is for the plane only")
         seeds = np.random.SeedSequence(config.seed).spawn(3)
         vehicle_rng, sensor_rng, wind_rng = (np.random.default_rng(s) for s in seeds)
         kind = VEHICLES[config.vehicle]
@@ -136,6 +140,8 @@ class Simulation:
         self.truth: TruthState = self.vehicle.truth()
         self.last_sample: SensorSample | None = None
         self.step_hooks: list[Callable[[Simulation], None]] = []
+        self.faults = SimFaults(self)          # the SIM_* parameters, and the autopilot's failure injector
+        self.autopilot.failure_injector = self.faults
         self.idle: Callable[[float], None] = time.sleep   # how the pacer waits (MAVLink serves its links then)
         self._stop = False
         self._wall_start: float | None = None
@@ -317,6 +323,7 @@ class Simulation:
                                                   truth_origin=self.config.home)
         self.step_hooks.append(lambda sim: endpoint.update(sim.last_sample))
         self.idle = endpoint.idle
+        self.faults.attach_link(endpoint)
         return endpoint
 
     def close(self) -> None:

@@ -51,3 +51,6 @@ class Vehicle(Protocol):
 
     def set_supply_voltage(self, voltage_v: float) -> None:
         """Battery voltage now at the motors (limits their top speed)."""
+
+    def set_thrust_scale(self, scale: tuple[float, ...]) -> None:
+        """Fault injection: motor ``i`` gives ``scale[i]`` (0 … 1) of its thrust from the next step."""

@@ -41,6 +41,19 @@ class Wind:
         self._block = np.empty((0, 3))
         self._next = 0
 
+    def set(self, speed_mps: float, from_dir_deg: float, gust_mps: float) -> None:
+        """Change the steady wind (a step, from the next sample) and the gust σ; the gusts continue from
+        their present value (they relax to the new σ over the correlation time)."""
+        if speed_mps < 0 or gust_mps < 0:
+            raise ValueError("wind speed and gust must be non-negative")
+        if self._next:
+            self._gust_mps = self._block[self._next - 1] - self.steady_ned_mps
+        from_rad = math.radians(from_dir_deg)
+        self.steady_ned_mps = -speed_mps * np.array([math.cos(from_rad), math.sin(from_rad), 0.0])
+        self._sigma_mps = gust_mps * np.array([1.0, 1.0, VERTICAL_GUST_RATIO])
+        self._block = np.empty((0, 3))
+        self._next = 0
+
     def sample(self) -> np.ndarray:
         """Wind vector NED (m/s) for the next physics step. The array is read-only; it is not reused."""
         if self._next == len(self._block):

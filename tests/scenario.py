@@ -17,6 +17,15 @@ def fly_to_hover(sim: Simulation, height_m: float = HOVER_HEIGHT_M, settle_s: fl
         f"no {height_m:g} m hover: mode {ap.mode}, armed {ap.armed}, prearm failures {ap.prearm_failures()}"
 
 
+def hover_with_events(seed: int, height_m: float, settle_s: float) -> tuple[Simulation, list[str]]:
+    """A vehicle hovering at ``height_m`` after ``settle_s``, and the texts of the events from then on."""
+    sim = make_sim(seed=seed)
+    fly_to_hover(sim, height_m, settle_s=settle_s)
+    events: list[str] = []
+    sim.autopilot.events.subscribe(lambda e: events.append(e.text))
+    return sim, events
+
+
 def first_index(mask: np.ndarray, what: str) -> int:
     """Index of the first True in ``mask``; fails the test when there is none (``np.argmax`` would say 0)."""
     hits = np.flatnonzero(mask)

@@ -201,7 +201,8 @@ def test_joystick_manual_control_and_rc_override(flight):
     assert forward > 3.0 and abs(moved[2]) < 0.5
     gcs.drain()
     lost = gcs.recv("STATUSTEXT", 5, lambda t: "Pilot input" in t.text)       # RC_OVERRIDE_TIME, wall
-    assert lost is not None and sitl.ap.pilot is None and sitl.ap.mode == CopterMode.LOITER
+    assert lost is not None and sitl.ap.pilot is None
+    assert sitl.wait(lambda: sitl.ap.mode == CopterMode.RTL, 1)                # the radio failsafe, FS_THR_ENABLE 1
 
     gcs.mav.rc_channels_override_send(1, 1, 1600, 1400, 1500, 1500, 0, 0, 0, 0)
     assert sitl.wait(lambda: sitl.ap.pilot is not None, 2)

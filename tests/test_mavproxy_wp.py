@@ -16,14 +16,15 @@ import pytest
 
 from clients import executable
 from flightstack.frames import ned_to_geodetic
-from flightstack.navigation.mission import Frame, MissionType, load_waypoints
+from flightstack.navigation.mission import Frame, MissionType
+from flightstack.navigation.plan_files import read_waypoints
 from mission_gcs import Gcs, running_sitl, same_item
 
 WAYPOINTS = Path(__file__).resolve().parents[1] / "missions" / "square.waypoints"
 
 
 def test_mavproxy_wp_load(tmp_path):
-    expected = load_waypoints(WAYPOINTS)
+    expected = read_waypoints(WAYPOINTS)
     mavproxy_py = executable("mavproxy.py")
     # Protocol only (upload, download; nothing flies): on truth the NED origin, so home, is fixed from step one.
     with running_sitl(speedup=2.0, state_source="truth") as (sim, port):

@@ -16,7 +16,8 @@ from flightstack.copter.navigation.auto import leg_speed_mps
 from flightstack.navigation.mission_runner import MissionState
 from flightstack.navigation.mission import (CAPACITY, Cmd, Frame, MissionItem, MissionResult, MissionStore,
                                             MissionType, check_item, check_list, command_item, home_item,
-                                            load_plan, load_waypoints, waypoint)
+                                            waypoint)
+from flightstack.navigation.plan_files import read_plan, read_waypoints
 from scenario import make_sim
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -127,8 +128,8 @@ def test_leg_speed_limits_horizontal_and_vertical_parts():
 
 # ------------------------------------------------------------------------------------------ files
 def test_example_files_hold_a_valid_takeoff_square_and_rtl():
-    wpl = load_waypoints(MISSIONS / "square.waypoints")
-    plan = load_plan(MISSIONS / "square.plan")[MissionType.MISSION]
+    wpl = read_waypoints(MISSIONS / "square.waypoints")
+    plan = read_plan(MISSIONS / "square.plan")[MissionType.MISSION]
     for items in (wpl, plan):
         assert check_list(items, MissionType.MISSION) == (MissionResult.ACCEPTED, -1)
         cmds = [it.command for it in items[1:]]
@@ -146,10 +147,10 @@ def test_waypoints_file_errors(tmp_path):
     bad = tmp_path / "bad.waypoints"
     bad.write_text("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.4\t8.5\n")
     with pytest.raises(ValueError, match="12 fields"):
-        load_waypoints(bad)
+        read_waypoints(bad)
     bad.write_text("hello\n")
     with pytest.raises(ValueError, match="QGC WPL 110"):
-        load_waypoints(bad)
+        read_waypoints(bad)
 
 
 # ------------------------------------------------------------------------------------------ AUTO in the SITL

@@ -52,14 +52,13 @@ def fly(sitl: SitlThread, gcs: Gcs, until, heartbeats=lambda: True, wall_s: floa
         sitl.check()
 
 
-#: (wind m/s, gust σ m/s, bars): the issue's bars in still air. In a 5 m/s crosswind with 1 m/s (1σ) gusts
-#: the airspeed bar is on the mean over the legs, with the RMS allowed 1.5 m/s (the gusts alone move the
-#: true airspeed by about 1 m/s RMS, faster — 2 s correlation — than any airspeed loop follows), and the
-#: loiter and touchdown bars have a margin over what the gust draws gave: over seeds 1–6 and arming
-#: times the loiter error reached 4.6 m (issue: 5), the touchdown 4.7–33 m from the point (issue: 30)
-#: at 0.31–1.14 m/s (issue: 1). The ground station's timing moves the gust draw from run to run.
+#: (wind m/s, gust σ m/s, bars): the issue's bars, in still air and in a 5 m/s crosswind with 1 m/s (1σ)
+#: gusts. The one reading of them: in gusts the airspeed bar is on the mean over the legs, with the RMS
+#: allowed 1.5 m/s — the gusts alone move the true airspeed by about 1 m/s RMS, faster (2 s correlation)
+#: than any airspeed loop follows. Over 16 crosswind draws (seeds 1–8, two arming times) the worst were:
+#: loiter 1.8 m, touchdown 28 m from the point at 0.71 m/s (sitl.plane_mission.tracking).
 CASES = {"still": (0.0, 0.0, dict(xtrack=3.0, height=2.0, airspeed_max=1.0, loiter=5.0, td=30.0, sink=1.0)),
-         "crosswind": (5.0, 1.0, dict(xtrack=3.0, height=2.0, airspeed_rms=1.5, loiter=6.0, td=45.0, sink=1.3))}
+         "crosswind": (5.0, 1.0, dict(xtrack=3.0, height=2.0, airspeed_rms=1.5, loiter=5.0, td=30.0, sink=1.0))}
 
 
 @pytest.mark.parametrize("case", list(CASES))

@@ -44,8 +44,9 @@ def test_reduced_ppo_run_learns(trained):
     assert after["survival"] >= before["survival"] + 0.25
     assert (out / "learning_curve.png").stat().st_size > 5000
     assert len((out / "learning_curve.csv").read_text().splitlines()) == 1 + config["ppo"]["iterations"]
-    assert sorted(p.name for p in (out / "checkpoints").glob("*.pt")) == [
-        "model_19.pt", "model_29.pt", "model_39.pt", "model_9.pt"]
+    n, every = config["ppo"]["iterations"], config["ppo"]["save_interval"]
+    assert sorted(p.name for p in (out / "checkpoints").glob("*.pt")) == sorted(
+        f"model_{i}.pt" for i in range(every - 1, n, every))
 
 
 def _actor_by_hand(state: dict, obs: torch.Tensor) -> torch.Tensor:
@@ -66,13 +67,14 @@ def test_exported_policy_loads_and_flies_the_trained_actor(trained):
     assert card["observation"]["builder"] == "position_v1" and card["output"] == "motors"
     assert card["rate_hz"] == 100.0 and card["architecture"]["output_activation"] == "tanh"
     prov = card["provenance"]
-    assert prov["method"] == "ppo" and prov["seed"] == 0 and prov["iterations"] == 40
+    assert prov["method"] == "ppo" and prov["seed"] == 0 and prov["iterations"] == config["ppo"]["iterations"]
     assert prov["wall_time_s"] > 0 and prov["config"]["name"] == "ci_tiny"
     assert prov["library"].startswith("rsl-rl-lib")
     model = quad_model_from_config(config)
     assert card["action"]["offset"] == pytest.approx([model.hover_command] * 4)
 
-    state = torch.load(out / "checkpoints" / "model_39.pt", weights_only=False)["actor_state_dict"]
+    last = config["ppo"]["iterations"] - 1
+    state = torch.load(out / "checkpoints" / f"model_{last}.pt", weights_only=False)["actor_state_dict"]
     env = HoverEnv(HoverTaskConfig.from_dict({**config["env"], "num_envs": 128}), model, seed=7)
     obs = [env.obs["policy"]]
     for _ in range(30):

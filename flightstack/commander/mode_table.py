@@ -20,6 +20,7 @@ class ModeTable:
     guided_flag: frozenset       # HEARTBEAT's MAV_MODE_FLAG_GUIDED_ENABLED
     z_control: frozenset         # SYS_STATUS: altitude control enabled
     xy_control: frozenset        # SYS_STATUS: horizontal position control enabled
+    pilot: frozenset = frozenset()   # flown by the sticks: the pilot-input loss failsafe (FS_THR_ENABLE) acts
 
     def __post_init__(self) -> None:
         for name in ("GUIDED", "AUTO", "RTL"):

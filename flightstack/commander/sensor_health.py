@@ -25,14 +25,14 @@ class SensorHealth:
 
     def update(self, s: SensorSample) -> None:
         self.now_us = s.t_us
-        self._seen("imu", s.t_us, (*s.imu.gyro_radps, *s.imu.accel_mps2))
+        self._seen("imu", s.t_us, (*s.imu.gyro_radps.tolist(), *s.imu.accel_mps2.tolist()))   # floats: 4x faster
         if s.gps is not None:
             self._seen("gps", s.t_us, (s.gps.lat_deg, s.gps.lon_deg, s.gps.alt_m))
             self.gps_fix_type, self.gps_num_sats = s.gps.fix_type, s.gps.num_sats
         if s.baro is not None:
             self._seen("baro", s.t_us, (s.baro.pressure_pa,))
         if s.mag is not None:
-            self._seen("mag", s.t_us, tuple(s.mag.field_gauss))
+            self._seen("mag", s.t_us, tuple(s.mag.field_gauss.tolist()))
         if s.battery is not None:
             self._seen("battery", s.t_us, (s.battery.voltage_v,))
             self.battery_voltage_v = s.battery.voltage_v

@@ -25,7 +25,9 @@ from flightstack.control.loop import LOOP_SLOTS
 from flightstack.copter.control.attitude import AttitudeP
 from flightstack.copter.control.hover_thrust import HoverThrustEstimator
 from flightstack.copter.control.mixer import QuadMixer
+from flightstack.copter.control.motor_failure import MotorFailureDetector
 from flightstack.copter.control.position import PositionP
+from flightstack.copter.control.reduced_attitude import ReducedAttitude
 from flightstack.copter.control.rate import RatePid
 from flightstack.copter.control.setpoints import (AttitudeSetpoint, PositionSetpoint, RateSetpoint,
                                                   TorqueThrustSetpoint, VelocitySetpoint)
@@ -43,7 +45,7 @@ from flightstack.copter.trace import (CONTROLLER, MODE, MOTOR, SP_ATT, SP_POS, S
                                       SP_VEL, TORQUE, TRACE_COLUMNS)
 from flightstack.estimation.estimator import Estimator
 from flightstack.events import Severity
-from flightstack.frames import quat_to_euler
+from flightstack.frames import quat_rotate, quat_to_euler
 from flightstack.navigation.mission import COPTER_MISSION_COMMANDS
 from flightstack.params import ParamStore
 from flightstack.policy import safety_monitor as monitor
@@ -75,6 +77,9 @@ class Copter(PolicySpans, Autopilot):
             "attitude": AttitudeP(params), "rate": RatePid(params)}
         self.loops = dict(self.pid_loops)
         self.mixer = QuadMixer(params)
+        self.motor_failure = MotorFailureDetector(params)
+        self._two_rotor: ReducedAttitude | None = None   # flying on one arm after a motor failure
+        self._watching_motors = bool(params["FD_ACT_EN"])
         self.land_detector = LandDetector()
         self.tasks = {
             CopterMode.STABILIZE: StabilizeTask(), CopterMode.ALT_HOLD: AltHoldTask(),
@@ -115,6 +120,8 @@ class Copter(PolicySpans, Autopilot):
 
     def _on_arm(self) -> None:
         self.land_detector.reset_on_ground(self.state)
+        self.motor_failure.reset()
+        self._two_rotor = None
         for slot in LOOP_SLOTS:
             self.loops[slot].reset(self.state)
         if self.nn is not None:
@@ -158,7 +165,7 @@ class Copter(PolicySpans, Autopilot):
 
     def _context(self) -> TaskContext:
         return TaskContext(self.t_us, self.state, self.params, self.home_ned_m, self.pilot,
-                           self.land_detector.landed, self.hover.value)
+                           self.land_detector.landed, self.hover.value, self.return_point_ned_m)
 
     # ---------------------------------------------------------------- the control cycle
     def _control(self, sample: SensorSample, state: VehicleState, dt_s: float) -> ActuatorCommand:
@@ -170,10 +177,14 @@ class Copter(PolicySpans, Autopilot):
             else:
                 motors = self.mixer.idle()
                 self._rate_sp = RateSetpoint(np.zeros(3), 0.0)
+        elif self._two_rotor is not None:
+            motors = self._fly_two_rotors(state, dt_s)
         elif self.nn is None:
             motors = self._pid_inner(state, dt_s)
         else:
             motors = self._fly_with_policy(state, dt_s)
+        if self.armed and self._watching_motors:
+            self._watch_motors(motors, state, dt_s)
         self._record(motors)
         return ActuatorCommand(sample.t_us, self.armed, motors)
 
@@ -185,6 +196,26 @@ class Copter(PolicySpans, Autopilot):
         motors = self.mixer.mix(out.thrust, out.torque_frd_nm, in_flight=not self.land_detector.landed)
         self.trace[TORQUE] = out.torque_frd_nm
         return motors
+
+    def _watch_motors(self, motors: np.ndarray, state: VehicleState, dt_s: float) -> None:
+        """Motor-failure detection; on a failure, fly on the remaining arm and LAND."""
+        hover_n = self.hover.value * 4.0 * self.params["MOT_THST_MAX_N"]
+        failed = self.motor_failure.update(motors, state, hover_n, not self.land_detector.landed, dt_s)
+        if failed is None:
+            return
+        self._two_rotor = ReducedAttitude(self.params, failed)
+        self.events.emit(self.t_us, Severity.CRITICAL, f"Motor {failed + 1} failed: descending, yaw spinning")
+        if self.mode != CopterMode.LAND:
+            self._enter_mode(CopterMode.LAND, "motor failure")
+
+    def _fly_two_rotors(self, state: VehicleState, dt_s: float) -> np.ndarray:
+        """The thrust vector the outer loops ask for, flown on one arm's rotors with yaw left free."""
+        sp = self._att_sp
+        thrust_dir_ned = quat_rotate(sp.quat, np.array([0.0, 0.0, -1.0]))
+        thrust_n = sp.thrust * 4.0 * self.params["MOT_THST_MAX_N"]
+        self._rate_sp = RateSetpoint(np.full(3, np.nan), sp.thrust)
+        self.trace[TORQUE] = np.nan
+        return self._two_rotor.update(thrust_dir_ned, thrust_n, state.quat, state.rate_frd_radps, dt_s)
 
     def _detect_landed(self, state: VehicleState, dt_s: float) -> bool:
         return self.land_detector.update(state, self._thrust_demand() if self.armed else 0.0, self.hover.value,
@@ -324,3 +355,4 @@ class Copter(PolicySpans, Autopilot):
         self.mixer.configure()
         if name == "MOT_HOVER_LEARN":
             self.hover.learn = bool(value)
+        self._watching_motors = bool(self.params["FD_ACT_EN"])

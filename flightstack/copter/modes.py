@@ -26,4 +26,5 @@ _Z_CONTROL = frozenset({CopterMode.ALT_HOLD}) | POSITION_MODES
 COPTER_MODES = ModeTable(
     modes=CopterMode, armable=ARMABLE_MODES, position=POSITION_MODES, manual_throttle=MANUAL_THROTTLE_MODES,
     guided_flag=frozenset({CopterMode.AUTO, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL}),
-    z_control=_Z_CONTROL, xy_control=POSITION_MODES)
+    z_control=_Z_CONTROL, xy_control=POSITION_MODES,
+    pilot=frozenset({CopterMode.STABILIZE, CopterMode.ALT_HOLD, CopterMode.LOITER}))

@@ -237,8 +237,8 @@ class InertialNav:
         buf = np.array((*out.p, *out.v, *out.q, wx, wy, wz, *out.accel_ned))
         airspeed = math.nan
         if self.wind_active:                  # true airspeed from the velocity and the wind estimate
-            w = self._ekf.wind
-            airspeed = math.sqrt((buf[3] - w[0]) ** 2 + (buf[4] - w[1]) ** 2 + buf[5] ** 2)
+            (vn, ve, vd), w = out.v, self._ekf.wind            # floats: numpy scalars cost 4x
+            airspeed = math.sqrt((vn - w[0]) ** 2 + (ve - w[1]) ** 2 + vd ** 2)
         return VehicleState(t_us, buf[0:3], buf[3:6], buf[6:10], buf[10:13], buf[13:16], True, airspeed)
 
     def _accumulate(self, t_us: int, dax: float, day: float, daz: float, dvx: float, dvy: float, dvz: float,

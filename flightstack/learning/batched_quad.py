@@ -5,8 +5,9 @@ plus frame (rotor 0 front, 1 right, 2 back, 3 left; 0 and 2 spin CCW seen from a
 follows its command through a first-order lag with spin-up and spin-down time constants (exact for a
 command held over the step), thrust ``k_f ω²`` along body −z, reaction torque ``k_m k_f ω²`` opposite to
 the spin, rotor drag ``−c_d Σω v⊥`` and rolling moment ``−c_rm Σω v⊥`` on the air-relative body velocity
-perpendicular to the rotor axis, fuselage drag ``−k_fus |v| v``, gravity, and Euler's equations for the
-diagonal inertia including the gyroscopic term ``ω × Iω``.
+perpendicular to the rotor axis (in yaw taken at the rotor hubs: ``−c_d l² Σω r``), fuselage drag
+``−k_fus |v| v``, gravity, and Euler's equations for the diagonal inertia including the gyroscopic term
+``ω × Iω``.
 
 Integration is MuJoCo's ``Euler`` integrator (semi-implicit Euler, as the MJCF's ``<option>`` asks):
 forces from the state at the start of the step, velocities advanced by ``dt`` times the accelerations,
@@ -102,6 +103,7 @@ class BatchedQuad:
         self.gravity_mps2 = model.gravity_mps2
         self.rolling_moment_coeff = model.rolling_moment_coeff
         self.fuselage_drag_kgpm = model.fuselage_drag_kgpm
+        self._arm_sq_m2 = model.arm_length_m ** 2           # yaw damping: the rotor drag at the hubs
 
         def zeros(*shape: int, dtype: torch.dtype = _DTYPE) -> torch.Tensor:
             return torch.zeros(shape, dtype=dtype, device=dev)
@@ -218,6 +220,7 @@ class BatchedQuad:
         accel = (rot * sf[None]).sum(1)                                   # R f, NED
         accel[2] += self.gravity_mps2
         rate = x[10:13]
+        torque[2].addcmul_(w.sum(0) * self._neg_drag, rate[2], value=self._arm_sq_m2)   # −c_d l² Σω r
         rate_step = torque * self._rate_gain
         rate_step.addcmul_(rate.roll(-1, 0) * rate.roll(-2, 0), self._gyro_gain)   # (ωy ωz, ωz ωx, ωx ωy)
 

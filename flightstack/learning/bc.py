@@ -85,6 +85,7 @@ from flightstack.copter.control.setpoints import AttitudeSetpoint, PositionSetpo
 from flightstack.copter.control.velocity import VelocityPid
 from flightstack.frames import quat_to_dcm
 from flightstack.logs.flight_log import read_flight_log
+from flightstack.learning.supervised_fit import fit_supervised
 from flightstack.params import ParamStore, default_store
 from flightstack.policy.mlp import Mlp
 from flightstack.policy.observations import BUILDERS, DEFAULT_BUILDER, heading_matrix
@@ -536,8 +537,6 @@ def fit_bc(config: dict, out_dir: Path, seed: int, flights: Sequence[Flight] | N
            demos: Demonstrations | None = None, progress: bool = True) -> FitResult:
     """:func:`train_bc` with its losses; ``flights`` (or their ready ``demos``) given in Python replace
     the config's data sources."""
-    from tqdm import tqdm
-
     start_s = time.perf_counter()
     torch.set_num_threads(int(config.get("threads", 1)))   # a small MLP: more threads only contend
     span = span_from_name(config.get("span", "position..rate"))
@@ -566,7 +565,6 @@ def fit_bc(config: dict, out_dir: Path, seed: int, flights: Sequence[Flight] | N
     out_scale = torch.tensor(act_scale / label_std, dtype=torch.float32)
     hidden = [int(h) for h in config.get("hidden", [64, 64])]
     activation = config.get("activation", "tanh")
-    generator = torch.Generator().manual_seed(seed)
     with torch.random.fork_rng():
         torch.manual_seed(seed)
         net = Mlp(x.shape[1], 4, hidden, activation, output_activation="tanh" if bounded else "none")
@@ -574,31 +572,13 @@ def fit_bc(config: dict, out_dir: Path, seed: int, flights: Sequence[Flight] | N
         from flightstack.policy.policy_file import load_policy
         net.load_state_dict(load_policy(config["warm_start"]).net.net.state_dict())
     freeze_inputs(net, n_features)
-    epochs, batch = int(config.get("epochs", 40)), int(config.get("batch_size", 512))
-    optimiser = torch.optim.Adam(net.parameters(), lr=float(config.get("lr", 1e-3)))
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, max(epochs, 1),
-                                                          eta_min=0.05 * optimiser.defaults["lr"])
-    xt, yt, xv, yv = x[train], y[train], x[val], y[val]
 
-    def loss_on(xs: torch.Tensor, ys: torch.Tensor) -> float:
-        with torch.no_grad():
-            return float(torch.mean((out_offset + out_scale * net(xs) - ys) ** 2)) if len(xs) else math.nan
+    def loss(out: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
+        return torch.mean((out_offset + out_scale * out - label) ** 2)
 
-    initial_val = loss_on(xv, yv)
-    curve = []
-    bar = tqdm(range(epochs), desc=f"bc {span}", disable=not progress, leave=False)
-    for _ in bar:
-        order = torch.randperm(len(xt), generator=generator)
-        for b0 in range(0, len(xt), batch):
-            rows = order[b0:b0 + batch]
-            optimiser.zero_grad()
-            loss = torch.mean((out_offset + out_scale * net(xt[rows]) - yt[rows]) ** 2)
-            loss.backward()
-            optimiser.step()
-        schedule.step()
-        curve.append((loss_on(xt, yt), loss_on(xv, yv)))
-        bar.set_postfix(train=f"{curve[-1][0]:.4f}", val=f"{curve[-1][1]:.4f}")
-    train_loss, val_loss = curve[-1] if curve else (loss_on(xt, yt), initial_val)
+    initial_val, curve = fit_supervised(net, loss, (x[train], y[train]), (x[val], y[val]), config, seed,
+                                        batch_size=512, lr=1e-3, desc=f"bc {span}", progress=progress)
+    train_loss, val_loss = curve[-1] if curve else (math.nan, initial_val)
     seconds = time.perf_counter() - start_s
     name = config.get("name", str(span).replace("..", "_"))
     provenance = {

@@ -32,13 +32,15 @@ _FEATURE_SCALE = (3.0,) * 3 + (2.0,) * 3 + (1.0,) * 4    # m/s, rad/s, fraction:
 def nominal_accelerations(model: QuadModel, rotor_speed_radps: np.ndarray, vel_body_mps: np.ndarray,
                           rate_frd_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(specific force, angular acceleration), body FRD, (n, 3) each, of the model's physics: thrust and
-    rotor drag over mass; rotor torques and ``−ω × Iω`` over inertia (plus frame, 0 and 2 CCW)."""
+    rotor drag over mass; rotor torques (with the rotor drag at the hubs in yaw, ``−c_d l² Σω r``) and
+    ``−ω × Iω`` over inertia (plus frame, 0 and 2 CCW)."""
     t = model.thrust_coeff * rotor_speed_radps ** 2
     drag = -model.rotor_drag_coeff * rotor_speed_radps.sum(axis=1)
     sf = np.stack([drag * vel_body_mps[:, 0], drag * vel_body_mps[:, 1], -t.sum(axis=1)], axis=1) / model.mass_kg
     arm, inertia = model.arm_length_m, np.asarray(model.inertia_kgm2)
     torque = np.stack([arm * (t[:, 3] - t[:, 1]), arm * (t[:, 0] - t[:, 2]),
-                       model.moment_coeff_m * (t[:, 0] + t[:, 2] - t[:, 1] - t[:, 3])], axis=1)
+                       model.moment_coeff_m * (t[:, 0] + t[:, 2] - t[:, 1] - t[:, 3])
+                       + drag * arm * arm * rate_frd_radps[:, 2]], axis=1)
     gyroscopic = np.cross(rate_frd_radps, rate_frd_radps * inertia)
     return sf, (torque - gyroscopic) / inertia
 

@@ -14,7 +14,8 @@ What the data can tell, and what must be given (:class:`KnownFigures`):
 * **Inertia and k_m.** Euler's equations divided by mass, with ``J = I / m``:
   ``l K (ũ₃² − ũ₁²) = J_x α_x + (J_z − J_y) ω_y ω_z + …``. The roll/pitch torques fix ``J_x, J_y``
   against the known arm; yaw alone gives only ``J_z / k_m`` (``k_m K Σ±ũ² = J_z α_z + (J_y − J_x) ω_x ω_y``),
-  so ``J_z`` comes from the gyroscopic coupling terms and then ``k_m`` from yaw. Angular acceleration is
+  so ``J_z`` comes from the gyroscopic coupling terms and then ``k_m`` from yaw (with the rotors' yaw
+  damping ``c_d l² Σω ω_z`` fitted beside it). Angular acceleration is
   the differenced gyro; both sides of every equation pass the same zero-phase low-pass filter.
 * **Drag.** ``f_xy = −(c_d ω_max / m) Σ ũᵢ v⊥ − (½ρC_dA / m) |v| v⊥ + b_xy`` on the estimate's
   air-relative (= ground, no wind) body velocity: ``c_d`` given mass and top speed. The rotors' rolling
@@ -246,25 +247,28 @@ def _jackknife_std_err(a: np.ndarray, b: np.ndarray, block: np.ndarray) -> np.nd
 def _rotation_rows(p: _Prepared, w2: np.ndarray, w: np.ndarray, k: float,
                    arm_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Euler's equations over mass on airborne rows (roll, pitch, yaw stacked); unknowns
-    [J_x, J_y, J_z, k_m, rolling moment c_rm ω_max / m]. Forcing filtered like the angular acceleration."""
+    [J_x, J_y, J_z, k_m, rolling moment c_rm ω_max / m, yaw damping c_d l² ω_max / m] (the rotor drag at
+    the hubs, fitted so that it does not bias k_m). Forcing filtered like the angular acceleration."""
     dt = p.data.dt_s
     f = k * w2                                                # thrust per rotor over mass
     v = p.vel_body
     s = w.sum(axis=1)
     forcing = lowpass(np.stack([arm_m * (f[:, 3] - f[:, 1]), arm_m * (f[:, 0] - f[:, 2]),
-                                 f[:, 0] + f[:, 2] - f[:, 1] - f[:, 3], s * v[:, 0], s * v[:, 1]], axis=1), dt)
+                                 f[:, 0] + f[:, 2] - f[:, 1] - f[:, 3], s * v[:, 0], s * v[:, 1],
+                                 s * p.data.gyro_frd_radps[:, 2]], axis=1), dt)
     r = p.rows
     al, cp, fo = p.alpha[r], p.coupling[r], forcing[r]
     n = len(r)
-    a = np.zeros((3 * n, 5))
+    a = np.zeros((3 * n, 6))
     b = np.zeros(3 * n)
     # roll: l K (ũ3² − ũ1²) = J_x α_x + (J_z − J_y) ω_y ω_z + c_rm' Σũ v_x
     a[:n, 0], a[:n, 2], a[:n, 1], a[:n, 4], b[:n] = al[:, 0], cp[:, 0], -cp[:, 0], fo[:, 3], fo[:, 0]
     # pitch: l K (ũ0² − ũ2²) = J_y α_y + (J_x − J_z) ω_z ω_x + c_rm' Σũ v_y
     a[n:2 * n, 1], a[n:2 * n, 0], a[n:2 * n, 2], a[n:2 * n, 4], b[n:2 * n] = \
         al[:, 1], cp[:, 1], -cp[:, 1], fo[:, 4], fo[:, 1]
-    # yaw: 0 = J_z α_z + (J_y − J_x) ω_x ω_y − k_m K Σ±ũ²
-    a[2 * n:, 2], a[2 * n:, 1], a[2 * n:, 0], a[2 * n:, 3] = al[:, 2], cp[:, 2], -cp[:, 2], -fo[:, 2]
+    # yaw: 0 = J_z α_z + (J_y − J_x) ω_x ω_y − k_m K Σ±ũ² + c_d' l² Σũ ω_z
+    a[2 * n:, 2], a[2 * n:, 1], a[2 * n:, 0], a[2 * n:, 3], a[2 * n:, 5] = \
+        al[:, 2], cp[:, 2], -cp[:, 2], -fo[:, 2], fo[:, 5]
     return a, b
 
 

@@ -3,8 +3,10 @@
 A config (``models/train/*.toml``, read with :mod:`tomllib`) names its ``method``: ``"ppo"``
 (:func:`flightstack.learning.ppo.train_ppo`, reinforcement learning in the batched simulator),
 ``"hwangbo"`` (:func:`flightstack.learning.hwangbo.train_hwangbo`, the seed-002 method: value function,
-branched exploration, natural-gradient step, in the same simulator) or ``"bc"``
-(:func:`flightstack.learning.bc.train_bc`, behaviour cloning from a dataset); each is imported only when
+branched exploration, natural-gradient step, in the same simulator), ``"bc"``
+(:func:`flightstack.learning.bc.train_bc`, behaviour cloning from a dataset) or ``"plane_bc"``
+(:func:`flightstack.learning.plane_bc.train_plane_bc`, the fixed wing's attitude loop cloned from plane
+logs); each is imported only when
 it runs. ``seed`` in the config is the default of ``--seed``. A relative ``model_file`` (PPO's vehicle
 model) is taken relative to the config's folder; the BC keys (``logs``, ``dataset``) go to BC as written.
 Output in DIR: ``policy.pt`` (the policy file); for PPO and the seed-002 method also checkpoints
@@ -21,7 +23,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-METHODS = ("ppo", "bc", "hwangbo")
+METHODS = ("ppo", "bc", "hwangbo", "plane_bc")
 _RELATIVE_PATHS = ("model_file",)
 
 
@@ -52,6 +54,9 @@ def train(config: dict, out_dir: Path, seed: int, resume: bool = False, progress
         return train_hwangbo(config, out_dir, seed, resume=resume, progress=progress)
     if resume:
         raise ValueError("--resume is supported for methods 'ppo' and 'hwangbo' only")
+    if config["method"] == "plane_bc":
+        from flightstack.learning.plane_bc import train_plane_bc
+        return train_plane_bc(config, out_dir, seed)
     from flightstack.learning.bc import train_bc
     return train_bc(config, out_dir, seed)
 

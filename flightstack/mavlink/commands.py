@@ -4,7 +4,8 @@ Semantics follow ArduCopter where MAVLink leaves room: NAV_TAKEOFF's param7 is t
 (copter, GUIDED); DO_SET_MODE needs MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and takes the ArduCopter mode number
 in param2; DO_REPOSITION flies to a global position in GUIDED (its MAV_DO_REPOSITION_FLAGS_CHANGE_MODE bit
 switches to GUIDED first; its yaw, param4, is ignored as ArduCopter does — clients disagree on its unit);
-DO_SET_HOME param1 = 1 uses the current position. COMMAND_LONG location parameters are degrees and metres
+DO_SET_HOME param1 = 1 uses the current position; INJECT_FAILURE (PX4's: unit, type, instance) goes to the
+autopilot's failure injector, a simulator's. COMMAND_LONG location parameters are degrees and metres
 AMSL; COMMAND_INT ones are degrees × 1e7 in the message's frame. Anything else is UNSUPPORTED.
 """
 
@@ -91,6 +92,7 @@ class CommandService:
             m.MAV_CMD_CONDITION_YAW: self._condition_yaw,
             m.MAV_CMD_DO_SET_HOME: self._set_home,
             m.MAV_CMD_DO_FLIGHTTERMINATION: self._terminate,
+            m.MAV_CMD_INJECT_FAILURE: self._inject_failure,
             m.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
             m.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval,
             m.MAV_CMD_REQUEST_MESSAGE: self._request_message,
@@ -221,6 +223,11 @@ class CommandService:
 
     def _terminate(self, c: Command, link: "Link") -> CommandResult:
         return self.ap.terminate() if c.p1 > 0.5 else ACCEPTED
+
+    def _inject_failure(self, c: Command, link: "Link") -> CommandResult:
+        if not all(math.isfinite(v) and v == int(v) and v >= 0 for v in (c.p1, c.p2, c.p3)):
+            return denied("failure unit, type and instance must be whole numbers ≥ 0")
+        return self.ap.inject_failure(int(c.p1), int(c.p2), int(c.p3))
 
     # ------------------------------------------------------------------ telemetry commands
     def _set_message_interval(self, c: Command, link: "Link") -> CommandResult:

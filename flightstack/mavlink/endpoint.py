@@ -9,6 +9,8 @@ Clocks:
 
 * **Telemetry streams run on sim time** (as ArduPilot SITL's): at ``--speedup 10`` a 4 Hz stream arrives 40
   times per wall second, and the tlog of a run holds the same telemetry at the same sim times every time.
+  A pass's messages are packed once (shared by every link) and written to each link in one go, several
+  frames to a datagram (:meth:`Link.end_batch`).
 * **Everything that waits on a ground station runs on wall time** — the link-loss failsafe, the offboard
   and joystick setpoint timeouts, the mission protocol's retries, the parameter download pace — because
   the ground station lives on wall time: a GCS sending heartbeats at 1 Hz of wall time at
@@ -231,7 +233,7 @@ class MavlinkEndpoint:
             self.statustext(int(e.severity), e.text)
 
     def _announce_home(self) -> None:
-        home = tuple(self.autopilot.home_ned_m)
+        home = tuple(self.autopilot.home_ned_m.tolist())      # floats: cheaper than numpy scalars
         if home != self._home_sent and self.autopilot.estimator.origin is not None:
             self._home_sent = home
             msg = self._build(m.MAVLINK_MSG_ID_HOME_POSITION)
@@ -253,14 +255,20 @@ class MavlinkEndpoint:
             if due and not link.stream_allowance(len(due), wall_s):
                 link.stream_skipped += len(due)
                 due = [m.MAVLINK_MSG_ID_HEARTBEAT] if m.MAVLINK_MSG_ID_HEARTBEAT in due else []
-            for msg_id in due:
-                if msg_id not in built:
-                    built[msg_id] = self._build(msg_id)
-                msg = built[msg_id]
-                if msg is not None:
-                    link.send(msg)
-            if m.MAVLINK_MSG_ID_HEARTBEAT in due:
-                self._send_controller_heartbeat(link.send, built)
+            if not due:
+                continue
+            link.begin_batch()                    # the pass's frames go out together (Link.end_batch)
+            try:
+                for msg_id in due:
+                    if msg_id not in built:
+                        built[msg_id] = self._build(msg_id)
+                    msg = built[msg_id]
+                    if msg is not None:
+                        link.send(msg)
+                if m.MAVLINK_MSG_ID_HEARTBEAT in due:
+                    self._send_controller_heartbeat(link.send, built)
+            finally:
+                link.end_batch()
         if self.tlog is not None:
             for msg_id in self._tlog_schedule.due(t_us):
                 if msg_id not in built:

@@ -3,6 +3,11 @@
 Malformed input never raises out of :meth:`Link.receive`: garbage, bad CRCs, bad lengths and truncated
 frames are counted as bad, unknown message ids as unknown, and a datagram that ends inside a frame has
 its leftover bytes dropped, so one truncated datagram cannot swallow the next.
+
+Between :meth:`Link.begin_batch` and :meth:`Link.end_batch` (one telemetry pass) frames are collected and
+written together, whole frames, several to a datagram of at most ``MAX_BATCH_BYTES`` (as ArduPilot's
+packetised UDP ports send them; MAVLink parsers read every frame of a datagram): one system call and one
+wake-up of the ground station per pass, not per message.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from flightstack.mavlink.signing import SigningMAVLink, signing_timestamp_now
 STREAM_MSGS_PER_S = 5000.0      # per link, wall time: ~200 kB/s, far above default telemetry at speedup 50
 STREAM_BURST = 500
 MAX_FRAME_BYTES = 280           # longest MAVLink 2 frame (signed, 255-byte payload)
+MAX_BATCH_BYTES = 1400          # frames coalesced into one write: a datagram under an Ethernet MTU
 
 
 def _next_marker(data: bytes, pos: int) -> int:
@@ -58,6 +64,7 @@ class Link:
         self.stream_skipped = 0
         self.last_error = ""
         self._pending = b""                       # a stream's incomplete trailing frame
+        self._batch: list[bytes] | None = None    # frames held for one write, between begin/end_batch
         self._tokens = float(STREAM_BURST)
         self._tokens_s: float | None = None
 
@@ -75,10 +82,38 @@ class Link:
 
     def write(self, buf: bytes) -> None:
         """pymavlink's ``MAVLink.send`` writes the packed frame here."""
-        if self._write(buf):
+        if self._batch is not None:
+            self._batch.append(buf)
+        elif self._write(buf):
             self.tx_messages += 1
         else:
             self.tx_dropped += 1
+
+    def begin_batch(self) -> None:
+        """Hold the frames sent from now on until :meth:`end_batch`."""
+        if self._batch is None:
+            self._batch = []
+
+    def end_batch(self) -> None:
+        """Write the held frames, as few writes of at most ``MAX_BATCH_BYTES`` as fit them (a frame is
+        never split); a write that fails counts all its frames as dropped."""
+        frames, self._batch = self._batch, None
+        if not frames:
+            return
+        start, size = 0, 0
+        for i, frame in enumerate(frames):
+            if size + len(frame) > MAX_BATCH_BYTES and i > start:
+                self._write_frames(frames, start, i)
+                start, size = i, 0
+            size += len(frame)
+        self._write_frames(frames, start, len(frames))
+
+    def _write_frames(self, frames: list[bytes], start: int, end: int) -> None:
+        buf = frames[start] if end == start + 1 else b"".join(frames[start:end])
+        if self._write(buf):
+            self.tx_messages += end - start
+        else:
+            self.tx_dropped += end - start
 
     def send(self, msg: mavlink2.MAVLink_message, component_id: int | None = None) -> None:
         """Send ``msg`` from the autopilot, or from another onboard ``component_id`` (its own sequence

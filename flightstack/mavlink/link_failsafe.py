@@ -18,7 +18,8 @@ from flightstack.events import Severity
 
 LAND_ACTIONS = frozenset({4, 5})
 CONTINUE_AUTO = 2
-ACTION_LAND, ACTION_RTL = 1, 2           # Autopilot.trigger_failsafe numbering
+ACTION_LAND, ACTION_RTL = 1, 2
+LOST = "GCS link lost"           # Autopilot.trigger_failsafe numbering
 
 
 class GcsFailsafe:
@@ -31,6 +32,7 @@ class GcsFailsafe:
         self._last_heartbeat_s = wall_s
         if self.lost:
             self.lost = False
+            self.ap.clear_failsafe(LOST)
             self.ap.events.emit(self.ap.t_us, Severity.INFO, "GCS link regained")
 
     def poll(self, wall_s: float) -> None:
@@ -48,4 +50,4 @@ class GcsFailsafe:
         elif action == CONTINUE_AUTO and ap.mode == ap.mode_table.modes.AUTO:
             ap.events.emit(ap.t_us, Severity.CRITICAL, "Failsafe: GCS link lost, mission continues")
         else:
-            ap.trigger_failsafe("GCS link lost", ACTION_LAND if action in LAND_ACTIONS else ACTION_RTL)
+            ap.trigger_failsafe(LOST, ACTION_LAND if action in LAND_ACTIONS else ACTION_RTL)

@@ -257,10 +257,12 @@ class Telemetry:
             | m.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS \
             | m.MAV_SYS_STATUS_PREARM_CHECK
         enabled |= m.MAV_SYS_STATUS_AHRS | CONTROL_BITS
-        # no geofence is flown, so none has failed: ArduPilot then reports GEOFENCE healthy, not present
         health |= CONTROL_BITS | m.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL \
-            | m.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS \
-            | m.MAV_SYS_STATUS_GEOFENCE
+            | m.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        fence_present, fence_enabled, fence_healthy = ap.fence_status()    # as ArduPilot: healthy unless breached
+        present |= m.MAV_SYS_STATUS_GEOFENCE if fence_present else 0
+        enabled |= m.MAV_SYS_STATUS_GEOFENCE if fence_enabled else 0
+        health |= m.MAV_SYS_STATUS_GEOFENCE if fence_healthy else 0
         if ap.estimator.healthy and ap.estimator.converged:
             health |= m.MAV_SYS_STATUS_AHRS
         if ap.mode in ap.mode_table.z_control:

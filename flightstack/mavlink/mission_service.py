@@ -5,7 +5,8 @@ answers the last one with MISSION_ACK. Each item is checked as it arrives; the f
 upload with its MAV_MISSION_RESULT and the stored plan stays as it was (the new list replaces it whole,
 only once complete). Download: MISSION_REQUEST_LIST → MISSION_COUNT, then items on request (a snapshot
 taken at the list request, so an upload meanwhile cannot tear it). Also MISSION_CLEAR_ALL,
-MISSION_SET_CURRENT, and, pushed to every link, MISSION_CURRENT on change and MISSION_ITEM_REACHED.
+MISSION_SET_CURRENT, and, pushed to every link, MISSION_CURRENT on change, MISSION_ITEM_REACHED and
+CAMERA_TRIGGER for each photo of the mission's distance trigger.
 Legacy MISSION_REQUEST / MISSION_ITEM are accepted; a MISSION_REQUEST is answered with a MISSION_ITEM,
 as ArduPilot does. Mission item 0 is home (see :mod:`flightstack.navigation.mission`).
 
@@ -152,6 +153,10 @@ class MissionService:
                 self._request(up)
         while self.auto.reached:
             self._send(mavlink2.MAVLink_mission_item_reached_message(self.auto.reached.popleft()), None)
+        shots = self.auto.camera.shots
+        while shots:
+            shot = shots.popleft()
+            self._send(mavlink2.MAVLink_camera_trigger_message(shot.t_us, shot.index), None)
         key = self._current_key()
         if key != self._announced:
             self._announced = key

@@ -16,7 +16,9 @@ refreshed while its sender keeps sending in wall time, and after GUID_TIMEOUT wa
 the vehicle holds position. MANUAL_CONTROL (x pitch forward, y roll right, z throttle 0…1000, r yaw; ±1000)
 and RC_CHANNELS_OVERRIDE (channels 1-4 roll, pitch, throttle, yaw as ArduPilot's RCMAP default, 1000-2000 µs,
 pitch stick low = forward; 0 releases a channel, UINT16_MAX leaves it unchanged) feed the pilot input,
-which lapses after RC_OVERRIDE_TIME wall seconds (then a vehicle flying on manual throttle lands).
+which lapses after RC_OVERRIDE_TIME wall seconds: in a stick-flown mode that is the radio failsafe, whose
+action is FS_THR_ENABLE's. A setpoint stream that stops holds the vehicle (GUID_TIMEOUT) and, if nothing
+else arrives for COM_OF_LOSS_T more wall seconds, takes COM_OBL_ACT (RTL by default).
 Invalid input (NaN, out of range) is ignored and reported.
 """
 
@@ -29,6 +31,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as m
 
 from flightstack.autopilot import Autopilot
+from flightstack.commander.failsafe_params import OBL_ACTIONS, THR_ACTIONS
 from flightstack.events import Severity
 from flightstack.frames import geodetic_to_ned, wrap_pi
 from flightstack.mavlink.commands import AMSL_FRAMES, RELATIVE_FRAMES, TERRAIN_FRAMES
@@ -52,6 +55,8 @@ STICK_MAX = 1000
 INT16_MAX = 32767
 UINT16_MAX = 65535
 RC_MIN_US, RC_MAX_US = 800, 2200
+
+PILOT_LOST, OFFBOARD_LOST = "pilot input lost", "offboard setpoints lost"
 
 Warn = Callable[[str], None]
 
@@ -78,6 +83,7 @@ class Offboard:
         self._warn = warn
         self._stream: tuple[Callable[[], object], float, int] | None = None   # (re-apply, wall_s, applied t_us)
         self._last_goto: tuple[np.ndarray, float | None] | None = None
+        self._held_since_s: float | None = None   # wall time a lost stream's hold began
         self._pilot_wall_s: float | None = None
         self._rc = [None, None, None, None]       # roll, pitch, throttle, yaw in −1…1 / 0…1; None = released
 
@@ -85,6 +91,7 @@ class Offboard:
         """Another GUIDED command took over: stop refreshing the streamed target."""
         self._stream = None
         self._last_goto = None
+        self._held_since_s = None
 
     # ------------------------------------------------------------------ position / velocity targets
     def position_target_local(self, msg, wall_s: float) -> None:
@@ -154,6 +161,8 @@ class Offboard:
             result = ap.goto(pos, None, yaw_v)
             if result.ok:
                 self._stream = None
+                self._held_since_s = None
+                self.ap.clear_failsafe(OFFBOARD_LOST)
                 self._last_goto = (pos.copy(), yaw_v)
         elif use_vel:
             if not np.all(np.isfinite(vel)):
@@ -194,6 +203,8 @@ class Offboard:
         if result.ok:
             self._stream = (apply, wall_s, self.ap.t_us)
             self._last_goto = None
+            self._held_since_s = None
+            self.ap.clear_failsafe(OFFBOARD_LOST)
         return result
 
     # ------------------------------------------------------------------ joystick
@@ -225,6 +236,7 @@ class Offboard:
                                    0.5 if throttle is None else max(0.0, throttle)), wall_s)
 
     def _set_pilot(self, pilot: PilotInput, wall_s: float) -> None:
+        self.ap.clear_failsafe(PILOT_LOST)
         self.ap.set_pilot_input(pilot)
         self._pilot_wall_s = wall_s
 
@@ -233,6 +245,7 @@ class Offboard:
         ap = self.ap
         if ap.mode != ap.mode_table.modes.GUIDED:
             self._last_goto = None
+            self._held_since_s = None
         if self._stream is not None:
             apply, sent_s, applied_us = self._stream
             timeout_s = ap.params["GUID_TIMEOUT"]
@@ -242,13 +255,21 @@ class Offboard:
                 self._stream = None
                 if not ap.landed:
                     ap.goto(ap.state.pos_ned_m.copy())          # setpoints stopped: hold here
+                    self._held_since_s = wall_s
+                    ap.events.emit(ap.t_us, Severity.WARNING, "Offboard setpoints lost: holding")
             elif ap.t_us - applied_us > REFRESH_FRACTION * timeout_s * 1e6:
                 apply()
                 self._stream = (apply, sent_s, ap.t_us)
+        loss_s = ap.params["COM_OF_LOSS_T"]
+        if self._held_since_s is not None and loss_s > 0 and wall_s - self._held_since_s > loss_s:
+            self._held_since_s = None
+            action = OBL_ACTIONS[int(ap.params["COM_OBL_ACT"])]
+            if action is not None:
+                ap.trigger_failsafe(OFFBOARD_LOST, action)
         if self._pilot_wall_s is not None and wall_s - self._pilot_wall_s > ap.params["RC_OVERRIDE_TIME"]:
             self._pilot_wall_s = None
             self._rc = [None, None, None, None]
             ap.set_pilot_input(None)
             ap.events.emit(ap.t_us, Severity.WARNING, "Pilot input (MAVLink) lost")
-            if ap.mode in ap.mode_table.manual_throttle:
-                ap.trigger_failsafe("pilot input lost", 1)
+            if ap.mode in ap.mode_table.pilot:
+                ap.trigger_failsafe(PILOT_LOST, THR_ACTIONS[int(ap.params["FS_THR_ENABLE"])])

@@ -9,20 +9,16 @@ there is kept only as a placeholder (ArduPilot ignores it too) and a download re
 instead. Fence and rally lists have no such slot. A list is replaced only once every item of the new one
 has been checked (:meth:`MissionStore.replace`); a rejected upload leaves the old list in place.
 
-Mission files: :func:`load_waypoints` reads the ``QGC WPL 110`` text format (MAVProxy, Mission Planner)
-and :func:`load_plan` a QGroundControl ``.plan`` (JSON). Both are simple enough that a few lines beat a
-dependency on pymavlink's ``mavwp`` or MAVSDK's importer, which would also pull MAVLink into the core.
+Mission files (``QGC WPL 110``, QGroundControl ``.plan``) are read and written by
+:mod:`flightstack.navigation.plan_files`.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import os
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import IntEnum
-from pathlib import Path
 
 
 class MissionType(IntEnum):
@@ -77,6 +73,7 @@ class Cmd(IntEnum):
     DO_CHANGE_SPEED = 178
     DO_SET_HOME = 179
     DO_LAND_START = 189
+    DO_SET_CAM_TRIGG_DIST = 206
     NAV_FENCE_RETURN_POINT = 5000
     NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
     NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
@@ -91,7 +88,8 @@ RELATIVE_FRAMES = frozenset({Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_AL
 NAV_COMMANDS = frozenset({Cmd.NAV_WAYPOINT, Cmd.NAV_LOITER_UNLIM, Cmd.NAV_LOITER_TURNS, Cmd.NAV_LOITER_TIME,
                           Cmd.NAV_RETURN_TO_LAUNCH, Cmd.NAV_LAND, Cmd.NAV_TAKEOFF, Cmd.NAV_LOITER_TO_ALT,
                           Cmd.NAV_DELAY})
-DO_COMMANDS = frozenset({Cmd.DO_JUMP, Cmd.DO_CHANGE_SPEED, Cmd.DO_SET_HOME, Cmd.DO_LAND_START})
+DO_COMMANDS = frozenset({Cmd.DO_JUMP, Cmd.DO_CHANGE_SPEED, Cmd.DO_SET_HOME, Cmd.DO_LAND_START,
+                         Cmd.DO_SET_CAM_TRIGG_DIST})
 #: the mission commands a multicopter flies (a store for another vehicle is given its own set)
 COPTER_MISSION_COMMANDS = (NAV_COMMANDS | DO_COMMANDS) - {Cmd.NAV_LOITER_TURNS, Cmd.NAV_LOITER_TO_ALT,
                                                           Cmd.DO_LAND_START}
@@ -222,6 +220,11 @@ def _check_params(cmd: Cmd, item: MissionItem, count: int) -> MissionResult:
             return MissionResult.INVALID_PARAM1          # 1: here, 0: the given location
         if p1 == 0.0:
             return _check_position(item)
+    if cmd is Cmd.DO_SET_CAM_TRIGG_DIST:
+        if not (math.isfinite(p1) and p1 >= 0):
+            return MissionResult.INVALID_PARAM1          # distance between photos, m (0 stops)
+        if item.param3 not in (0.0, 1.0):
+            return MissionResult.INVALID_PARAM3          # 1: take one photo at once
     if cmd in (Cmd.NAV_FENCE_CIRCLE_INCLUSION, Cmd.NAV_FENCE_CIRCLE_EXCLUSION):
         if not (math.isfinite(p1) and p1 > 0):
             return MissionResult.INVALID_PARAM1          # radius, m
@@ -285,69 +288,3 @@ class MissionStore:
     def _set(self, mission_type: MissionType, items: tuple[MissionItem, ...]) -> None:
         self._lists[mission_type] = items
         self._versions[mission_type] += 1
-
-
-# ---------------------------------------------------------------------------------------------- files
-def _renumber(items: list[MissionItem], mission_type: int) -> list[MissionItem]:
-    return [replace(it, seq=i, mission_type=mission_type) for i, it in enumerate(items)]
-
-
-def load_waypoints(path: str | os.PathLike) -> list[MissionItem]:
-    """Items of a ``QGC WPL 110`` file (line 2 on: seq current frame command p1 p2 p3 p4 lat lon alt
-    autocontinue, tab-separated); the first item is home, as in every file MAVProxy writes."""
-    lines = Path(path).read_text().splitlines()
-    if not lines or not lines[0].startswith("QGC WPL 110"):
-        raise ValueError(f"{path}: not a QGC WPL 110 file")
-    items = []
-    for lineno, line in enumerate(lines[1:], 2):
-        if not line.strip():
-            continue
-        f = line.split()
-        if len(f) != 12:
-            raise ValueError(f"{path}:{lineno}: expected 12 fields, got {len(f)}")
-        frame, command = int(f[2]), int(f[3])
-        p1, p2, p3, p4, x, y, z = (float(v) for v in f[4:11])
-        if frame in GLOBAL_FRAMES:
-            x, y = round(x * DEG_E7), round(y * DEG_E7)
-        items.append(MissionItem(int(f[0]), frame, command, p1, p2, p3, p4, int(x), int(y), z, int(f[11])))
-    return _renumber(items, MissionType.MISSION)
-
-
-def _plan_item(entry: dict) -> MissionItem:
-    params = [math.nan if v is None else float(v) for v in entry["params"]]
-    frame = int(entry["frame"])
-    x, y = params[4], params[5]
-    if frame in GLOBAL_FRAMES:
-        x, y = round(x * DEG_E7), round(y * DEG_E7)
-    return MissionItem(0, frame, int(entry["command"]), *params[:4], x=int(x), y=int(y), z=params[6],
-                       autocontinue=int(entry.get("autoContinue", True)))
-
-
-def load_plan(path: str | os.PathLike) -> dict[MissionType, list[MissionItem]]:
-    """Mission (with home, from ``plannedHomePosition``, at 0), fence and rally lists of a QGC ``.plan``.
-    Only ``SimpleItem`` mission entries are read; complex items (surveys, …) raise ValueError."""
-    plan = json.loads(Path(path).read_text())
-    if plan.get("fileType") != "Plan":
-        raise ValueError(f"{path}: not a QGroundControl plan")
-    mission = plan["mission"]
-    lat, lon, alt = mission["plannedHomePosition"]
-    items = [home_item(lat, lon, alt)]
-    for entry in mission["items"]:
-        if entry.get("type") != "SimpleItem":
-            raise ValueError(f"{path}: unsupported plan item type {entry.get('type')!r}")
-        items.append(_plan_item(entry))
-    fence: list[MissionItem] = []
-    for poly in plan.get("geoFence", {}).get("polygons", []):
-        cmd = Cmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION if poly.get("inclusion", True) \
-            else Cmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION
-        fence += [waypoint(0, p[0], p[1], 0.0, cmd, Frame.GLOBAL, (len(poly["polygon"]), 0.0, 0.0, 0.0))
-                  for p in poly["polygon"]]
-    for circle in plan.get("geoFence", {}).get("circles", []):
-        c = circle["circle"]
-        cmd = Cmd.NAV_FENCE_CIRCLE_INCLUSION if circle.get("inclusion", True) else Cmd.NAV_FENCE_CIRCLE_EXCLUSION
-        fence.append(waypoint(0, c["center"][0], c["center"][1], 0.0, cmd, Frame.GLOBAL, (c["radius"], 0.0, 0.0, 0.0)))
-    rally = [waypoint(0, p[0], p[1], p[2], Cmd.NAV_RALLY_POINT, Frame.GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0))
-             for p in plan.get("rallyPoints", {}).get("points", [])]
-    return {MissionType.MISSION: _renumber(items, MissionType.MISSION),
-            MissionType.FENCE: _renumber(fence, MissionType.FENCE),
-            MissionType.RALLY: _renumber(rally, MissionType.RALLY)}

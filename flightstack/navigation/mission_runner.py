@@ -21,6 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from flightstack.frames import geodetic_to_ned
+from flightstack.navigation.camera_trigger import CameraTrigger
 from flightstack.navigation.mission import NAV_COMMANDS, RELATIVE_FRAMES, Cmd, MissionItem, MissionStore
 
 Origin = tuple[float, float, float]
@@ -83,6 +84,7 @@ class MissionRunner:
         self._jumps: dict[int, int] = {}
         self._speeds: dict[str, float] = {}
         self._restart = False
+        self.camera = CameraTrigger()          # DO_SET_CAM_TRIGG_DIST; photos are taken while in AUTO
 
     # ---------------------------------------------------------------- control (any thread)
     @property
@@ -163,6 +165,7 @@ class MissionRunner:
                 self._hold = self._hold_here(ctx)
             return self._hold(ctx, dt_s)
         setpoint = step.update(ctx, dt_s)
+        self.camera.update(ctx.t_us, ctx.state.pos_ned_m)
         if step.arrived and not self._reported:
             self._reported = True
             self.reached.append(self._step_seq)
@@ -224,6 +227,8 @@ class MissionRunner:
         elif item.command == Cmd.DO_SET_HOME:
             here = ctx.state.pos_ned_m.copy()
             self._set_home(here if item.param1 == 1 else self._target(ctx, item, ctx.home_ned_m))
+        elif item.command == Cmd.DO_SET_CAM_TRIGG_DIST:
+            self.camera.set_distance(item.param1, ctx.t_us, ctx.state.pos_ned_m, item.param3 == 1)
         else:
             self._do_vehicle(ctx, item)
         return seq + 1

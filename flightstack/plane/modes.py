@@ -31,4 +31,5 @@ PLANE_MODES = ModeTable(
     # ArduPlane's base_mode: GUIDED_ENABLED while it navigates on its own
     guided_flag=NAV_MODES | {PlaneMode.CIRCLE},
     z_control=NAV_MODES | {PlaneMode.CIRCLE, PlaneMode.FBWB, PlaneMode.CRUISE},
-    xy_control=NAV_MODES | {PlaneMode.CIRCLE})
+    xy_control=NAV_MODES | {PlaneMode.CIRCLE},
+    pilot=MANUAL_THROTTLE_MODES | {PlaneMode.FBWB, PlaneMode.CRUISE})

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import fields, replace
 
+from flightstack.commander.failsafe_params import FAILSAFE_PARAMS
 from flightstack.estimation.ins_params import INS_PARAMS
 from flightstack.mavlink.mavlink_params import MAVLINK_PARAMS
 from flightstack.param_table import COMMANDER_PARAMS
@@ -14,6 +15,7 @@ from flightstack.plane.control.attitude import PlaneAttitudeGains
 from flightstack.plane.control.gains import ParamGains
 from flightstack.plane.control.l1 import L1Gains
 from flightstack.plane.control.tecs import TecsGains
+from flightstack.plane.policy_params import PLANE_NN_PARAMS
 
 #: explicit ranges where "0 … 10 × default" does not fit (ArduPlane's units: centidegrees, percent)
 _RANGES = {"LIM_PITCH_MIN": (-9000.0, 0.0), "LIM_PITCH_MAX": (0.0, 9000.0), "LIM_ROLL_CD": (0.0, 9000.0),
@@ -51,8 +53,16 @@ NAVIGATION_PARAMS = [
     P("TKOFF_ALT", 50.0, 5.0, 1000.0, "m", "TAKEOFF mode: height above the start"),
     P("TKOFF_ROTATE_SPD", 12.0, 5.0, 50.0, "m/s", "take-off: airspeed at which the climb-out starts"),
     P("TKOFF_THR_MAX", 100.0, 0.0, 100.0, "%", "take-off roll throttle"),
+    P("TKOFF_THR_MINACC", 0.0, 0.0, 30.0, "m/s/s",
+      "hand launch: forward acceleration that detects the throw, the motor off until then (0: runway take-off)"),
+    P("TKOFF_THR_DELAY", 2.0, 0.0, 127.0, "ds", "hand launch: delay from the throw to the motor start"),
+    P("TKOFF_THR_MINSPD", 0.0, 0.0, 30.0, "m/s", "hand launch: least ground speed for the motor start"),
+    P("TKOFF_LVL_PITCH", 15.0, 0.0, 45.0, "deg", "hand launch: pitch held before the throw, least pitch of the climb-out"),
+    P("TKOFF_LVL_ALT", 10.0, 0.0, 50.0, "m", "hand launch: wings held level below this height above the start"),
     P("LAND_FLARE_ALT", 2.0, 0.5, 20.0, "m", "landing: flare below this height above the landing point"),
     P("LAND_PITCH_CD", 300.0, -2000.0, 2000.0, "cdeg", "landing: flare pitch at the target sink rate"),
+    P("TECS_LAND_SPDWGT", -1.0, -1.0, 2.0, "", "landing approach speed weight; -1: from TECS_SPDWEIGHT at the "
+      "approach's start down to 0 (height only) at the flare"),
     P("TECS_LAND_ARSPD", 14.0, 5.0, 50.0, "m/s", "landing approach airspeed"),
     P("TECS_LAND_SINK", 0.4, 0.0, 3.0, "m/s", "landing: least sink rate demanded in the flare"),
     P("LAND_SINK_MAX", 0.6, 0.1, 3.0, "m/s", "landing: greatest sink rate demanded in the flare"),
@@ -72,4 +82,5 @@ def _commander_params() -> list[P]:
 
 
 def plane_params() -> list[P]:
-    return CONTROL_PARAMS + NAVIGATION_PARAMS + _commander_params() + INS_PARAMS + MAVLINK_PARAMS
+    return (CONTROL_PARAMS + NAVIGATION_PARAMS + _commander_params() + INS_PARAMS + MAVLINK_PARAMS + PLANE_NN_PARAMS
+            + FAILSAFE_PARAMS)

@@ -27,7 +27,7 @@ from flightstack.events import Severity
 from flightstack.frames import quat_to_euler, wrap_pi
 from flightstack.navigation.mission import DO_COMMANDS, NAV_COMMANDS
 from flightstack.params import ParamStore
-from flightstack.plane.control.attitude import PlaneAttitudeControl, PlaneAttitudeGains
+from flightstack.plane.control.attitude import PlaneAttitudeControl, PlaneAttitudeGains, lateral_specific_force_mps2
 from flightstack.plane.control.l1 import L1Gains, L1Guidance
 from flightstack.plane.control.setpoints import LateralDemand, PlaneAttitudeSetpoint, SurfaceCommand
 from flightstack.plane.control.tecs import Tecs, TecsGains
@@ -40,6 +40,7 @@ from flightstack.plane.navigation.pilot_modes import CruiseTask, FbwbTask, Manua
 from flightstack.plane.navigation.rtl import RtlTask
 from flightstack.plane.navigation.runway import Runway
 from flightstack.plane.navigation.takeoff import TakeoffTask
+from flightstack.plane.policy_span import PlanePolicySpan
 from flightstack.sensor_sample import SensorSample
 from flightstack.vehicle_state import VehicleState
 
@@ -52,13 +53,14 @@ MIN_TARGET_HEIGHT_M = 30.0     # GUIDED targets below this height above home are
 PLANE_TRACE_COLUMNS = (
     ["sp_roll_rad", "sp_pitch_rad", "sp_throttle", "sp_height_m", "sp_airspeed_mps",
      "nav_xtrack_m", "nav_bearing_rad", "nav_target_bearing_rad", "nav_wp_dist_m", "est_airspeed_mps",
-     "out_aileron", "out_elevator", "out_rudder", "out_throttle", "mode", "armed", "landed"])
+     "out_aileron", "out_elevator", "out_rudder", "out_throttle", "mode", "armed", "landed", "controller",
+     "est_lat_force_mps2"])
 _SP = slice(0, 5)
 _NAV = slice(5, 9)
-_OUT = slice(10, 14)                  # out_aileron … out_throttle; _control writes 9 … 16 one by one
+_OUT = slice(10, 14)                  # out_aileron … out_throttle; _control writes 9 … 18 one by one
 
 
-class Plane(Autopilot):
+class Plane(PlanePolicySpan, Autopilot):
     vehicle_type = "plane"
     mode_table = PLANE_MODES
     mission_commands = NAV_COMMANDS | DO_COMMANDS
@@ -76,9 +78,9 @@ class Plane(Autopilot):
             PlaneMode.MANUAL: ManualTask(), PlaneMode.STABILIZE: StabilizeTask(), PlaneMode.FBWA: StabilizeTask(),
             PlaneMode.FBWB: FbwbTask(), PlaneMode.CRUISE: CruiseTask(), PlaneMode.CIRCLE: LoiterTask(),
             PlaneMode.LOITER: LoiterTask(), PlaneMode.GUIDED: GuidedTask(), PlaneMode.RTL: RtlTask(),
-            PlaneMode.TAKEOFF: TakeoffTask(),
+            PlaneMode.TAKEOFF: TakeoffTask(self._inform),
             PlaneMode.AUTO: PlaneAutoTask(self.missions, lambda: self.estimator.origin, self.set_home,
-                                          lambda: self.runway, self._warn)}
+                                          lambda: self.runway, self._warn, self._inform)}
         self.runway: Runway | None = None          # where the last take-off from the ground started
         self.demand = PlaneDemand()
         self.lateral: LateralDemand | None = None
@@ -88,6 +90,8 @@ class Plane(Autopilot):
         self._motor, self._servo = np.zeros(1), np.zeros(3)    # the command's arrays, written in place
         self._last_attitude_us: int | None = None
         params.on_change(self._on_param_change)
+        params.set("NN_ENABLE", 0, persist=False)        # always boots on PID, whatever the file says
+        params.guard("NN_ENABLE", self._guard_nn_enable)
 
     # ---------------------------------------------------------------- vehicle hooks
     @property
@@ -109,6 +113,9 @@ class Plane(Autopilot):
     def _warn(self, text: str) -> None:
         self.events.emit(self.t_us, Severity.WARNING, text)
 
+    def _inform(self, text: str) -> None:
+        self.events.emit(self.t_us, Severity.INFO, text)
+
     def _on_arm(self) -> None:
         if self.land_detector.landed:
             p = self.params
@@ -120,7 +127,8 @@ class Plane(Autopilot):
 
     def _context(self) -> PlaneTaskContext:
         return PlaneTaskContext(self.t_us, self.state, self.params, self.home_ned_m, self.pilot,
-                                self.land_detector.landed)
+                                self.land_detector.landed, self.land_detector.jolted(self.t_us),
+                                self.return_point_ned_m)
 
     def _on_param_change(self, name: str, value: float) -> None:
         if name in L1Gains.param_names():
@@ -145,11 +153,12 @@ class Plane(Autopilot):
             if not self._energy_on:
                 self.loops["energy"].reset(state)
             pitch, throttle = self.loops["energy"].update(demand.energy, state, dt_s)
+            pitch = max(pitch, demand.pitch_min_rad)
         self._energy_on = demand.energy is not None
         if demand.ground:
             roll = 0.0
         self._att_sp = PlaneAttitudeSetpoint(roll, pitch, throttle)
-        self._climb_wanted = self.armed and (throttle > 0.05 or demand.energy is not None)
+        self._climb_wanted = self.armed and (throttle > 0.05 or demand.energy is not None or demand.launch)
         t = self.trace
         energy = demand.energy
         t[_SP] = (roll, pitch, throttle, energy.height_m if energy else math.nan,
@@ -161,6 +170,7 @@ class Plane(Autopilot):
     # ---------------------------------------------------------------- every cycle
     def _control(self, sample: SensorSample, state: VehicleState, dt_s: float) -> ActuatorCommand:
         demand = self.demand
+        self.land_detector.sense(sample.imu.accel_mps2, sample.t_us)
         if not self.armed:
             out = SurfaceCommand(0.0, 0.0, 0.0, 0.0)
         elif demand.manual is not None:
@@ -169,7 +179,10 @@ class Plane(Autopilot):
             period_s = 1.0 / ATTITUDE_RATE_HZ if self._last_attitude_us is None else min(
                 (sample.t_us - self._last_attitude_us) * 1e-6, 2.0 / ATTITUDE_RATE_HZ)   # not a gap's length
             self._last_attitude_us = sample.t_us
+            if self.nn is not None:
+                self._gate_policy()
             out = self.loops["attitude"].update(self._att_sp, state, period_s)
+            self.trace[18] = lateral_specific_force_mps2(state)  # the slip input, which the log lacks else
             if demand.ground:
                 out = SurfaceCommand(out.aileron, out.elevator, self._ground_steer(state, demand.heading_rad),
                                      out.throttle)
@@ -184,6 +197,7 @@ class Plane(Autopilot):
         servo[2] = t[12] = min(1.0, max(-1.0, out.rudder))
         t[9] = state.airspeed_mps
         t[14], t[15], t[16] = int(self.mode), self.armed, self.land_detector.landed
+        t[17] = self.nn is not None and self.nn.flying          # 1: a policy flies the surfaces
         return ActuatorCommand(sample.t_us, self.armed, motor, servo)
 
     def _ground_steer(self, state: VehicleState, heading_rad: float) -> float:

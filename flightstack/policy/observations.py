@@ -31,6 +31,13 @@ builder            first slot   features (then ``prev_<action name>`` × 4)     
 ``raptor_v1``      position     RAPTOR's own layout, in its FLU axes: position relative to the     22
                                 setpoint (m), rotation matrix world←body (9), velocity relative
                                 to the feed-forward (m/s), body rate (rad/s)
+``plane_attitude   attitude     fixed wing (``prev_`` × 3: aileron, elevator, rudder): roll and     17
+_v1``                           pitch error (rad), roll, pitch (rad), body rate FRD (rad/s),
+                                airspeed (m/s; the groundspeed without one), lateral specific
+                                force (m/s², what the PID's slip term reads), throttle setpoint,
+                                yaw-rate setpoint (rad/s), the integrals of the roll and pitch
+                                errors (rad·s) and of the lateral force (m/s) (its input is a
+                                :class:`~flightstack.plane.control.error_integrals.PolicyInput`)
 =================  ===========  ================================================================  ====
 
 ``raptor_v1`` (:mod:`flightstack.policy.raptor`) breaks two of these conventions on purpose, as it is the
@@ -56,7 +63,9 @@ import numpy as np
 
 from flightstack.copter.control.attitude import attitude_error_rotvec
 from flightstack.copter.control.setpoints import AttitudeSetpoint, PositionSetpoint, RateSetpoint, VelocitySetpoint
-from flightstack.frames import quat_to_dcm
+from flightstack.frames import quat_to_dcm, quat_to_euler
+from flightstack.plane.control.attitude import lateral_specific_force_mps2
+from flightstack.plane.control.error_integrals import PolicyInput
 from flightstack.vehicle_state import VehicleState
 
 Features = Callable[[VehicleState, Any], np.ndarray]
@@ -69,6 +78,7 @@ class ObservationBuilder:
     setpoint_type: type
     feature_names: tuple[str, ...]
     features: Features
+    vehicle: str = "quad"
 
     def names(self, action_names: Sequence[str]) -> list[str]:
         return [*self.feature_names, *(f"prev_{a}" for a in action_names)]
@@ -147,6 +157,18 @@ def raptor_features(state: VehicleState, sp: PositionSetpoint) -> np.ndarray:
     return np.concatenate((pos, att.ravel(), vel, rate))
 
 
+def plane_attitude_features(state: VehicleState, inp: PolicyInput) -> np.ndarray:
+    sp = inp.setpoint
+    roll, pitch, _ = quat_to_euler(state.quat)
+    p, q, r = state.rate_frd_radps.tolist()
+    speed = state.airspeed_mps
+    if speed != speed:
+        speed = math.hypot(float(state.vel_ned_mps[0]), float(state.vel_ned_mps[1]))
+    return np.array((sp.roll_rad - roll, sp.pitch_rad - pitch, roll, pitch, p, q, r, speed,
+                     lateral_specific_force_mps2(state), sp.throttle, sp.yaw_rate_radps,
+                     inp.roll_err_int_rad_s, inp.pitch_err_int_rad_s, inp.lateral_force_int_mps))
+
+
 BUILDERS: dict[str, ObservationBuilder] = {b.name: b for b in (
     ObservationBuilder("rate_v1", "rate", RateSetpoint,
                        (*_axes("rate_err", "radps"), *_RATE, "thrust_sp"), rate_features),
@@ -159,7 +181,13 @@ BUILDERS: dict[str, ObservationBuilder] = {b.name: b for b in (
     ObservationBuilder("raptor_v1", "position", PositionSetpoint,
                        (*_axes("pos_rel_flu", "m"), *_MATRIX, *_axes("vel_rel_flu", "mps"),
                         *_axes("rate_flu", "radps")), raptor_features),
+    ObservationBuilder("plane_attitude_v1", "attitude", PolicyInput,
+                       ("roll_err_rad", "pitch_err_rad", "roll_rad", "pitch_rad", *_RATE, "airspeed_mps",
+                        "lateral_force_mps2", "throttle_sp", "yaw_rate_sp_radps", "roll_err_int_rad_s",
+                        "pitch_err_int_rad_s", "lateral_force_int_mps"), plane_attitude_features, "plane"),
 )}
 
 #: the builder a new policy of each first slot uses unless its card names another
 DEFAULT_BUILDER = {"rate": "rate_v1", "attitude": "attitude_v1", "velocity": "velocity_v1", "position": "position_v1"}
+#: the fixed wing's builder (its one span, ``attitude..surfaces``)
+PLANE_BUILDER = "plane_attitude_v1"

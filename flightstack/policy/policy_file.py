@@ -5,6 +5,7 @@ and numbers only: loading a file never runs code from it)::
 
     {"format": "flightstack-policy/1",
      "card": {"name", "vehicle": "quad" | "plane", "span": [first, last], "output",
+              (a plane: span ["attitude", "surfaces"], output "surfaces")
               "observation": {"builder", "size", "names"}, "obs_mean", "obs_std",
               "action": {"size", "names", "scale", "offset"}, "rate_hz",
               "architecture": {"type": "mlp", "hidden", "activation", "output_activation"},
@@ -29,7 +30,7 @@ import torch
 from torch import nn
 
 from flightstack.policy.mlp import Mlp, PolicyNet, mlp_from_architecture
-from flightstack.policy.observations import BUILDERS, DEFAULT_BUILDER
+from flightstack.policy.observations import BUILDERS, DEFAULT_BUILDER, PLANE_BUILDER
 from flightstack.policy.policy import Policy
 from flightstack.policy.span import Span, parse_span_name
 
@@ -96,6 +97,17 @@ def check_card(card: object) -> Span:
     return span
 
 
+def vehicle_mismatch(card: dict, span: Span) -> str | None:
+    """Why the card's span or observation is not its vehicle's (None: they fit)."""
+    vehicle = card["vehicle"]
+    if not span.fits_vehicle(vehicle):
+        return f"a {vehicle} does not fly span {span}"
+    builder = BUILDERS[card["observation"]["builder"]]
+    if builder.vehicle != vehicle:
+        return f"observation builder {builder.name!r} is for a {builder.vehicle}, not a {vehicle}"
+    return None
+
+
 def make_card(name: str, span: str, output: str, *, vehicle: str = "quad", rate_hz: float = 100.0,
               builder: str | None = None, obs_mean: Sequence[float] | None = None,
               obs_std: Sequence[float] | None = None, scale: Sequence[float] | None = None,
@@ -106,7 +118,7 @@ def make_card(name: str, span: str, output: str, *, vehicle: str = "quad", rate_
     (mean 0, std 1), unset scaling is scale 1, offset 0, and the builder is the span's default."""
     first, last = parse_span_name(span)
     spn = Span(first, last, output)
-    b = BUILDERS[builder or DEFAULT_BUILDER[first]]
+    b = BUILDERS[builder or (PLANE_BUILDER if last == "surfaces" else DEFAULT_BUILDER[first])]
     n_obs, n_act = b.size(len(spn.action_names)), len(spn.action_names)
     card = {
         "name": name, "vehicle": vehicle, "span": [first, last], "output": output,
@@ -148,6 +160,9 @@ def load_policy(path: str | os.PathLike, vehicle: str | None = None,
         raise _fail(path, f"bad card: {exc}") from None
     if vehicle is not None and card["vehicle"] != vehicle:
         raise _fail(path, f"made for vehicle {card['vehicle']!r}, this vehicle is {vehicle!r}")
+    why = vehicle_mismatch(card, card_span)
+    if why:
+        raise _fail(path, why)
     if span is not None:
         first, last = parse_span_name(span) if isinstance(span, str) else tuple(span)
         if not card_span.same_slots(first, last):

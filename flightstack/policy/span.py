@@ -13,7 +13,12 @@ span                      output          replaces                              
 ``position..mixer``       motors          every loop and the mixer               (motors directly)
 ========================  ==============  =====================================  =========================
 
-(and likewise from ``velocity``). Every action has four components, in physical units, in the order of
+(and likewise from ``velocity``). The fixed wing's cascade (:mod:`flightstack.plane.plane`) has one span,
+``attitude..surfaces`` (output ``surfaces``): the attitude loop, roll and pitch setpoints to aileron,
+elevator and rudder (normalised −1 … 1, + = positive body moment; the throttle passes through), the plane's
+PID attitude loop still running beside it as the fallback (:mod:`flightstack.plane.control.attitude_policy`).
+
+A multicopter action has four components, in physical units, in the order of
 :data:`ACTION_NAMES`; ``thrust`` is collective thrust as a fraction of total maximum thrust (0 … 1) and a
 motor command is the rotor-speed fraction 0 … 1 the mixer would send (:class:`ActuatorCommand`).
 """
@@ -25,13 +30,16 @@ from dataclasses import dataclass
 from flightstack.control.loop import LOOP_SLOTS
 
 FIRST_SLOTS = LOOP_SLOTS
-LAST_SLOTS = ("rate", "mixer")
+LAST_SLOTS = ("rate", "mixer", "surfaces")
 #: output levels each last slot allows
-OUTPUTS = {"rate": ("torque_thrust", "rate_setpoint"), "mixer": ("motors",)}
+OUTPUTS = {"rate": ("torque_thrust", "rate_setpoint"), "mixer": ("motors",), "surfaces": ("surfaces",)}
+#: the spans each vehicle flies (first, last)
+VEHICLE_SPANS = {"plane": (("attitude", "surfaces"),)}
 ACTION_NAMES = {
     "torque_thrust": ("torque_x_nm", "torque_y_nm", "torque_z_nm", "thrust"),
     "rate_setpoint": ("rate_x_radps", "rate_y_radps", "rate_z_radps", "thrust"),
     "motors": ("motor_0", "motor_1", "motor_2", "motor_3"),
+    "surfaces": ("aileron", "elevator", "rudder"),
 }
 
 
@@ -51,10 +59,14 @@ class Span:
                              f"(allowed: {OUTPUTS[self.last]})")
         if self.output == "rate_setpoint" and self.first == "rate":
             raise ValueError("a rate..rate span cannot output a rate setpoint")
+        if self.last == "surfaces" and self.first != "attitude":
+            raise ValueError("a span to the surfaces starts at the attitude loop")
 
     @property
     def replaced(self) -> tuple[str, ...]:
         """The PID loop slots the policy replaces, top down."""
+        if self.output == "surfaces":
+            return ("attitude",)
         end = LOOP_SLOTS.index("attitude" if self.output == "rate_setpoint" else "rate")
         return LOOP_SLOTS[LOOP_SLOTS.index(self.first):end + 1]
 
@@ -66,6 +78,11 @@ class Span:
     @property
     def action_names(self) -> tuple[str, ...]:
         return ACTION_NAMES[self.output]
+
+    def fits_vehicle(self, vehicle: str) -> bool:
+        """Whether ``vehicle`` flies this span (a multicopter: any span but one to the surfaces)."""
+        spans = VEHICLE_SPANS.get(vehicle)
+        return (self.first, self.last) in spans if spans is not None else self.last != "surfaces"
 
     def same_slots(self, first: str, last: str) -> bool:
         return (self.first, self.last) == (first, last)

@@ -149,5 +149,8 @@
     <motor name="drag_fz" site="com" gear="0 0 1 0 0 0"/>
     <motor name="roll_mx" site="com" gear="0 0 0 1 0 0"/>
     <motor name="roll_my" site="com" gear="0 0 0 0 1 0"/>
+    <!-- Yaw damping [N m]: the rotor drag above taken at each rotor hub, which moves at yaw rate x arm
+         length, -sum|omega_i| c_d l^2 r (RotorS applies the rotor drag at each rotor's own velocity). -->
+    <motor name="drag_mz" site="com" gear="0 0 0 0 0 1"/>
   </actuator>
 </mujoco>

@@ -124,6 +124,15 @@
     <property value="0.05"> sitl/battery-internal-resistance-ohm </property>
   </system>
 
+  <external_reactions>
+    <!-- The thrower's hand (sitl/hand_launch.py): a force at the CG along a local-NED direction that
+         sitl/plane_jsbsim.py sets every step; zero unless the plane is hand-launched. -->
+    <force name="hand" frame="LOCAL">
+      <location unit="M"> <x> 0.35 </x> <y> 0.0 </y> <z> 0.0 </z> </location>
+      <direction> <x> 0.0 </x> <y> 0.0 </y> <z> -1.0 </z> </direction>
+    </force>
+  </external_reactions>
+
   <flight_control name="plane">
     <property value="0.0"> fcs/roll-cmd-norm </property>
     <property value="0.0"> fcs/pitch-cmd-norm </property>

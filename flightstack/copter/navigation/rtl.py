@@ -1,4 +1,6 @@
-"""RTL: climb to the return altitude, fly home, hover for RTL_LOIT_TIME, then land."""
+"""RTL: climb to the return altitude, fly home (or to the rally point the autopilot picks), hover for
+RTL_LOIT_TIME, then land. With the altitude fence on, the return altitude stays FENCE_MARGIN below
+FENCE_ALT_MAX (descending to it if higher), as ArduCopter."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import numpy as np
 from flightstack.copter.control.setpoints import PositionSetpoint
 from flightstack.copter.navigation.land import LandTask
 from flightstack.copter.navigation.line_trajectory import LineTrajectory
+from flightstack.commander.geofence import TYPE_ALT_MAX
 from flightstack.copter.navigation.task import TaskContext, heading_rad
 
 
@@ -28,6 +31,7 @@ class RtlTask:
         self._land = LandTask()
         self._loiter_until_us = 0
         self._yaw = 0.0
+        self.target_ned_m = np.zeros(3)       # where it returns to and lands
 
     @property
     def done(self) -> bool:
@@ -37,7 +41,10 @@ class RtlTask:
         self._yaw = heading_rad(ctx.state)
         p = ctx.params
         here = ctx.state.pos_ned_m
+        self.target_ned_m = (ctx.home_ned_m if ctx.return_point is None else ctx.return_point()).copy()
         return_down_m = min(here[2], ctx.home_ned_m[2] - p["RTL_ALT"])
+        if p["FENCE_ENABLE"] and int(p["FENCE_TYPE"]) & TYPE_ALT_MAX:
+            return_down_m = max(return_down_m, ctx.home_ned_m[2] - (p["FENCE_ALT_MAX"] - p["FENCE_MARGIN"]))
         self.phase = RtlPhase.CLIMB
         self._line = LineTrajectory(here, np.array([here[0], here[1], return_down_m]),
                                     p["PILOT_SPEED_UP"], p["WPNAV_ACCEL"])
@@ -55,7 +62,7 @@ class RtlTask:
         self._line.advance(dt_s)
         if self._line.finished:
             if self.phase is RtlPhase.CLIMB:
-                above_home = np.array([ctx.home_ned_m[0], ctx.home_ned_m[1], self._line.goal[2]])
+                above_home = np.array([self.target_ned_m[0], self.target_ned_m[1], self._line.goal[2]])
                 self.phase = RtlPhase.RETURN
                 self._line = LineTrajectory(self._line.goal, above_home, p["RTL_SPEED"], p["WPNAV_ACCEL"])
             else:

@@ -8,6 +8,7 @@ NaN axes fall through to velocity or acceleration feed-forward) or an
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -29,6 +30,7 @@ class TaskContext:
     pilot: PilotInput | None
     landed: bool
     hover_thrust: float
+    return_point: Callable[[], np.ndarray] | None = None   # where RTL goes (home or a rally point)
 
 
 class FlightTask(Protocol):

@@ -51,12 +51,14 @@ class EnergySetpoint:
     """Height above the NED origin and true airspeed to hold. ``takeoff`` asks for the climb-out
     behaviour: full throttle, pitch holding the airspeed; ``landing`` lets the throttle shed energy down to
     TECS_SINK_MAX (a landing approach must lose speed and height at once); ``height_rate_mps`` is how fast
-    ``height_m`` itself moves (+ up), fed forward."""
+    ``height_m`` itself moves (+ up), fed forward; ``speed_weight`` (0..2) stands in for TECS_SPDWEIGHT
+    (a landing approach moves it towards 0, height first, as ArduPlane's TECS_LAND_SPDWGT)."""
     height_m: float
     airspeed_mps: float
     takeoff: bool = False
     landing: bool = False
     height_rate_mps: float = 0.0
+    speed_weight: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

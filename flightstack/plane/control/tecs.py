@@ -173,7 +173,7 @@ class Tecs:
         elif self.underspeed or self.overspeed or setpoint.takeoff:
             weight = 2.0
         else:
-            weight = g.TECS_SPDWEIGHT
+            weight = g.TECS_SPDWEIGHT if setpoint.speed_weight is None else setpoint.speed_weight
         w_spe, w_ske = speed_weights(weight)
         seb_err = (w_spe * spe_dem - w_ske * ske_dem) - (w_spe * spe - w_ske * ske)
         seb_rate_dem = w_spe * spe_rate_dem - w_ske * ske_rate_dem + seb_err / tau

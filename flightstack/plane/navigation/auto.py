@@ -5,7 +5,8 @@ Sequencing (DO items, jumps, MISSION_CURRENT) is :class:`flightstack.navigation.
 * NAV_WAYPOINT: L1 along the line from the previous point, the height moving linearly from the previous
   point's to the waypoint's along the track; reached within WP_RADIUS or once past the waypoint's finish
   line (the perpendicular through it).
-* NAV_TAKEOFF: a runway take-off (:mod:`flightstack.plane.navigation.takeoff`) to the item's altitude.
+* NAV_TAKEOFF: a runway take-off or, with TKOFF_THR_MINACC > 0, a hand launch
+  (:mod:`flightstack.plane.navigation.takeoff`) to the item's altitude.
 * NAV_LOITER_UNLIM / _TIME / _TURNS / _TO_ALT: circle the item's location (param3 the radius, negative
   anticlockwise; 0 WP_LOITER_RAD; param2 for LOITER_TO_ALT) for ever / param1 s / param1 turns / until at
   the item's altitude, counted from reaching the circle.
@@ -120,8 +121,8 @@ class _Takeoff:
     descending = False
     hold_point = None
 
-    def __init__(self, ctx: PlaneTaskContext, height_m: float):
-        self.run = TakeoffRun(ctx, height_m - ctx.height_m)
+    def __init__(self, ctx: PlaneTaskContext, height_m: float, inform: Callable[[str], None] | None = None):
+        self.run = TakeoffRun(ctx, height_m - ctx.height_m, inform)
 
     @property
     def arrived(self) -> bool:
@@ -161,11 +162,12 @@ class _Landing:
 
 class PlaneAutoTask(MissionRunner):
     def __init__(self, missions, origin, set_home, runway: Callable[[], Runway | None],
-                 warn: Callable[[str], None]):
-        """``runway()``: the runway of the take-off (None before one); ``warn(text)``: a STATUSTEXT."""
+                 warn: Callable[[str], None], inform: Callable[[str], None] | None = None):
+        """``runway()``: the runway of the take-off (None before one); ``warn(text)``, ``inform(text)``: a
+        STATUSTEXT, a warning or a notice."""
         super().__init__(missions, origin, set_home)
         self._runway = runway
-        self._warn = warn
+        self._warn, self._inform = warn, inform
 
     def _airspeed_mps(self, ctx: PlaneTaskContext) -> float:
         return self._speeds.get("horizontal", ctx.cruise_airspeed_mps)
@@ -186,7 +188,7 @@ class PlaneAutoTask(MissionRunner):
             return _Waypoint(ref, self._target(ctx, item, ref), p["WP_RADIUS"], speed)
         if cmd == Cmd.NAV_TAKEOFF:
             here = ctx.state.pos_ned_m
-            return _Takeoff(ctx, -float(self._target(ctx, item, here)[2]))
+            return _Takeoff(ctx, -float(self._target(ctx, item, here)[2]), self._inform)
         if cmd in (Cmd.NAV_LOITER_UNLIM, Cmd.NAV_LOITER_TIME, Cmd.NAV_LOITER_TURNS, Cmd.NAV_LOITER_TO_ALT):
             target = self._target(ctx, item, ref)
             radius = self._radius(ctx, item.param2 if cmd == Cmd.NAV_LOITER_TO_ALT else item.param3)

@@ -2,13 +2,15 @@
 
 Outermost first: a path for L1 guidance (or a bank angle), a height and airspeed for TECS (or a pitch and
 throttle), or, in MANUAL, the sticks straight to the surfaces. ``ground`` marks a runway phase (take-off
-roll, roll-out): wings level, the rudder and nose wheel hold ``heading_rad``. Heights are metres above the
+roll, roll-out): wings level, the rudder and nose wheel hold ``heading_rad``. ``pitch_min_rad`` floors the pitch TECS asks for (a hand launch's climb-out); ``launch``
+marks an armed wait for a throw, the motor off (not idle: no auto-disarm). Heights are metres above the
 NED origin (−down), as in :mod:`flightstack.plane.control.setpoints`.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +32,8 @@ class PlaneDemand:
     manual: SurfaceCommand | None = None   # MANUAL: surfaces and throttle as the sticks say
     ground: bool = False
     heading_rad: float = 0.0
+    pitch_min_rad: float = -math.inf
+    launch: bool = False
 
 
 @dataclass(slots=True)
@@ -40,6 +44,8 @@ class PlaneTaskContext:
     home_ned_m: np.ndarray
     pilot: PilotInput | None
     landed: bool
+    jolted: bool = False          # the land detector felt a jolt (touchdown) just now
+    return_point: Callable[[], np.ndarray] | None = None   # where RTL goes (home or a rally point)
 
     @property
     def height_m(self) -> float:

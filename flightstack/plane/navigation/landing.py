@@ -13,8 +13,9 @@
   TRIM_THROTTLE). Aiming at the point rather than flying a fixed sink rate keeps gusts and a high or low
   approach from moving the touchdown by tens of metres; pitch acts on the sink at once, where TECS's
   energy loops lag a height ramp by seconds.
-* Roll-out from touchdown (the estimated height at the landing point's, or no sink below HELD_BELOW_M
-  although a descent is asked for): wings level, the rudder and nose wheel hold the leg's bearing, throttle off
+* Roll-out from touchdown (below HELD_BELOW_M: the land detector's jolt of the wheels meeting the runway,
+  or no sink for HELD_UP_S although a firm descent is asked for; or landed):
+  wings level, the rudder and nose wheel hold the leg's bearing, throttle off
   (the wheel brakes are on); done once the vehicle is landed.
 """
 
@@ -29,16 +30,17 @@ from flightstack.frames import quat_to_euler
 from flightstack.plane.control.setpoints import EnergySetpoint, PathSetpoint
 from flightstack.plane.navigation.demand import PlaneDemand, PlaneTaskContext
 
-TOUCHDOWN_M = 0.35             # height above the landing point read as touchdown (wheels below the CG)
 FLARE_PITCH_P = 0.12           # rad of pitch per m/s of sink-rate error
 FLARE_PITCH_I = 0.15           # rad per m/s·s
 FLARE_PITCH_MAX_RAD = math.radians(12.0)
-FLARE_THROTTLE_P = 0.1         # throttle per m/s of airspeed below TECS_LAND_ARSPD
+FLARE_THROTTLE_P = 0.1         # throttle per m/s of airspeed below TECS_LAND_ARSPD ...
+FLARE_THROTTLE_SINK_P = 0.3    # ... and per m/s of sink faster than asked (a downdraft in the flare)
 FLARE_SINK_PER_M = 0.4         # 1/s: the flare's sink-rate limit grows by this per metre above the point
 FLARE_SINK_MIN_MPS = 0.1       # a flare short of the point (a downdraft) may all but level off and float
-STOPPED_SINK_MPS = 0.15        # touchdown also when sinking slower than this while descending is asked ...
-HELD_UP_S = 0.5                # ... for this long, below this estimated height (the filter's height can
-HELD_BELOW_M = 1.0             # be a few decimetres off: the wheels may be down at an estimated 0.5 m)
+STOPPED_SINK_MPS = 0.15        # touchdown: sinking slower than this while at least HELD_SINK_MPS is asked,
+HELD_SINK_MPS = 0.3            # for HELD_UP_S, below HELD_BELOW_M estimated height (the filter's height can
+HELD_UP_S = 1.5                # be a few decimetres off: the wheels may be down at an estimated 0.5 m)
+HELD_BELOW_M = 1.0
 MIN_LEG_M = 1.0
 
 
@@ -85,12 +87,14 @@ class LandingRun:
                 left_m < flare_m and above_m < 2.0 * p["LAND_FLARE_ALT"])):
             self.phase = LandingPhase.FLARE
             self._flare_pitch_rad = quat_to_euler(ctx.state.quat)[1]
-        if self.phase is not LandingPhase.ROLLOUT:
-            # no longer sinking although a descent is asked for: the wheels are on the runway (what an
-            # estimated height a few decimetres off cannot tell)
-            held = float(v[2]) < STOPPED_SINK_MPS and above_m < HELD_BELOW_M
+        sink = self._flare_sink_mps(p, above_m, left_m, speed)
+        if self.phase is LandingPhase.FLARE:
+            # no longer sinking although a firm descent is asked for: the wheels are on the runway. The
+            # estimated height cannot tell (it may be half a metre off), and leaving the flare early,
+            # still flying, balloons the aircraft and floats it far down the runway.
+            held = float(v[2]) < STOPPED_SINK_MPS and above_m < HELD_BELOW_M and sink >= HELD_SINK_MPS
             self._held_s = self._held_s + dt_s if held else 0.0
-            if above_m < TOUCHDOWN_M or ctx.landed or self._held_s >= HELD_UP_S:
+            if ctx.landed or self._held_s >= HELD_UP_S or (ctx.jolted and above_m < HELD_BELOW_M):
                 self.phase = LandingPhase.ROLLOUT
         if self.phase is LandingPhase.APPROACH:
             # the glide path ends LAND_FLARE_ALT above the landing point, one flare length short of it
@@ -99,16 +103,26 @@ class LandingRun:
             left = max(0.0, left_m - flare_m)
             height = min(self.start_height_m, aim_m + slope * left)
             sinking = 0.0 < left and height < self.start_height_m
+            weight = p["TECS_LAND_SPDWGT"]
+            if weight < 0:
+                weight = p["TECS_SPDWEIGHT"] * min(1.0, left / max(self.length_m - flare_m, MIN_LEG_M))
             return PlaneDemand(path=self.line, energy=EnergySetpoint(
-                height, p["TECS_LAND_ARSPD"], landing=True, height_rate_mps=-slope * speed if sinking else 0.0))
+                height, p["TECS_LAND_ARSPD"], landing=True, height_rate_mps=-slope * speed if sinking else 0.0,
+                speed_weight=weight))
         if self.phase is LandingPhase.FLARE:
-            sink_max = p["LAND_SINK_MAX"] + FLARE_SINK_PER_M * max(above_m, 0.0)   # a high flare may sink faster
-            sink = sink_max if left_m <= 1.0 else above_m * speed / left_m
-            err = float(v[2]) - min(max(sink, FLARE_SINK_MIN_MPS), sink_max)         # + sinking too fast
+            err = float(v[2]) - sink                                                  # + sinking too fast
             self._pitch_i_rad = min(max(self._pitch_i_rad + FLARE_PITCH_I * err * dt_s, -0.2), 0.2)
             pitch = self._flare_pitch_rad + FLARE_PITCH_P * err + self._pitch_i_rad
             airspeed = ctx.state.airspeed_mps if math.isfinite(ctx.state.airspeed_mps) else speed
-            throttle = p["TRIM_THROTTLE"] * 0.01 + FLARE_THROTTLE_P * (p["TECS_LAND_ARSPD"] - airspeed)
+            throttle = (p["TRIM_THROTTLE"] * 0.01 + FLARE_THROTTLE_P * (p["TECS_LAND_ARSPD"] - airspeed)
+                        + FLARE_THROTTLE_SINK_P * err)
             return PlaneDemand(path=self.line, pitch_rad=min(pitch, FLARE_PITCH_MAX_RAD),
                                throttle=min(max(throttle, 0.0), 1.0))
         return PlaneDemand(pitch_rad=0.0, throttle=0.0, ground=True, heading_rad=self.bearing_rad)
+
+    @staticmethod
+    def _flare_sink_mps(p, above_m: float, left_m: float, speed_mps: float) -> float:
+        """The flare's sink rate: the one that puts the wheels on the point, within its limits."""
+        sink_max = p["LAND_SINK_MAX"] + FLARE_SINK_PER_M * max(above_m, 0.0)   # a high flare may sink faster
+        sink = sink_max if left_m <= 1.0 else above_m * speed_mps / left_m
+        return min(max(sink, FLARE_SINK_MIN_MPS), sink_max)
