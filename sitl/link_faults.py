@@ -1,15 +1,13 @@
 """MAVLink link faults: datagram loss and latency between an endpoint and its sockets, both ways.
 
-Every datagram (or TCP chunk) the endpoint receives or sends is lost with probability ``loss_frac`` or
-held ``delay_s`` of wall time (the links' own clock) and then passed on in order. The endpoint is left
-unchanged: its receive callback and each link's socket writer are wrapped, so every link, present or
-later, is covered; a step hook (:meth:`LinkFaults.poll`) releases what is due and wraps new links.
+The endpoint's :class:`~flightstack.mavlink.endpoint.Wire`: every datagram (or TCP chunk) it receives or
+sends is lost with probability ``loss_frac`` or held ``delay_s`` of wall time (the links' own clock) and
+then passed on in order. A step hook (:meth:`LinkFaults.poll`) releases what is due.
 """
 
 from __future__ import annotations
 
 import time
-import weakref
 from collections import deque
 from collections.abc import Callable
 
@@ -24,7 +22,6 @@ class LinkFaults:
         self._rng = rng
         self._held: deque[tuple[float, Callable, tuple]] = deque()
         self._endpoint = None
-        self._wrapped: weakref.WeakSet = weakref.WeakSet()
 
     @property
     def attached(self) -> bool:
@@ -34,15 +31,12 @@ class LinkFaults:
         self.loss_frac, self.delay_s = loss_frac, delay_s
 
     def attach(self, endpoint) -> None:
+        """Stand between ``endpoint`` and its sockets, for every link present or later."""
         self._endpoint = endpoint
-        deliver = endpoint._deliver
-        endpoint._deliver = lambda link, data: self._pass(deliver, link, data)
-        self._wrap_links()
+        endpoint.wire = self
 
     def poll(self) -> None:
-        """Release the held datagrams that are due; put new links behind the faults."""
-        if len(self._wrapped) != len(self._endpoint.links):
-            self._wrap_links()
+        """Release the held datagrams that are due."""
         held = self._held
         if held:
             now = time.monotonic()
@@ -50,12 +44,11 @@ class LinkFaults:
                 _, send, args = held.popleft()
                 send(*args)
 
-    def _wrap_links(self) -> None:
-        for link in self._endpoint.links:
-            if link not in self._wrapped:
-                write = link._write
-                link._write = lambda buf, write=write: self._pass(write, buf)
-                self._wrapped.add(link)
+    def inbound(self, link, data: bytes, deliver: Callable) -> None:
+        self._pass(deliver, link, data)
+
+    def outbound(self, link, data: bytes, write: Callable[[bytes], bool]) -> bool:
+        return self._pass(write, data)
 
     def _pass(self, send: Callable, *args) -> bool:
         if self.loss_frac and self._rng.random() < self.loss_frac:

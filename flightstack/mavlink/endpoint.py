@@ -29,6 +29,7 @@ import select
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as m
 
@@ -57,6 +58,16 @@ CONTROLLER_HEARTBEAT = "controller heartbeat"   # its key among a stream pass's 
 ACK_FOR_SET_MODE = m.MAVLINK_MSG_ID_SET_MODE   # ArduPilot answers SET_MODE with COMMAND_ACK(command=11)
 
 
+class Wire(Protocol):
+    """What stands between the endpoint and its sockets, where one is set (a simulator's link faults: loss
+    and latency): every datagram received passes through :meth:`inbound` before ``deliver``, every one sent
+    through :meth:`outbound` before ``write`` (True: gone on the air, as a socket's write says)."""
+
+    def inbound(self, link: Link, data: bytes, deliver: Callable[[Link, bytes], None]) -> None: ...
+
+    def outbound(self, link: Link, data: bytes, write: Callable[[bytes], bool]) -> bool: ...
+
+
 class MavlinkEndpoint:
     def __init__(self, autopilot: Autopilot, urls: Sequence[str] = DEFAULT_URLS, *,
                  signing_key: bytes | None = None, tlog_path: str | Path | None = None,
@@ -69,6 +80,7 @@ class MavlinkEndpoint:
         self.system_id, self.component_id = system_id, component_id
         self.signing_key = signing_key
         self.links: list[Link] = []
+        self.wire: Wire | None = None
         self._link_ids = itertools.count()
         epoch_us = int(time.time() * 1e6) - autopilot.t_us
         self.tlog = TlogWriter(tlog_path, system_id, component_id, epoch_us) if tlog_path is not None else None
@@ -125,7 +137,11 @@ class MavlinkEndpoint:
 
     # ------------------------------------------------------------------ links
     def _make_link(self, name: str, write: Callable[[bytes], bool], datagram: bool) -> Link:
-        link = Link(name, write, datagram, self.system_id, self.component_id, self.signing_key,
+        def send(data: bytes) -> bool:
+            wire = self.wire
+            return write(data) if wire is None else wire.outbound(link, data, write)
+
+        link = Link(name, send, datagram, self.system_id, self.component_id, self.signing_key,
                     next(self._link_ids))
         link.schedule = StreamSchedule(self._defaults_us, self._available)
         self.links.append(link)
@@ -212,7 +228,7 @@ class MavlinkEndpoint:
         self._wall_s = now
         self._next_poll_s = now + POLL_INTERVAL_S
         for transport in self.transports:
-            transport.poll(now, self._deliver)
+            transport.poll(now, self._receive)
         self.failsafe.poll(now)
         self.offboard.poll(now)
         self.params.poll(now)
@@ -297,6 +313,13 @@ class MavlinkEndpoint:
             send(msg, NN_COMPONENT_ID)
 
     # ------------------------------------------------------------------ receiving
+    def _receive(self, link: Link, data: bytes) -> None:
+        wire = self.wire
+        if wire is None:
+            self._deliver(link, data)
+        else:
+            wire.inbound(link, data, self._deliver)
+
     def _deliver(self, link: Link, data: bytes) -> None:
         for msg in link.receive(data):
             try:
