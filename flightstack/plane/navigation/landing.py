@@ -87,8 +87,8 @@ class LandingRun:
                 left_m < flare_m and above_m < 2.0 * p["LAND_FLARE_ALT"])):
             self.phase = LandingPhase.FLARE
             self._flare_pitch_rad = quat_to_euler(ctx.state.quat)[1]
-        sink = self._flare_sink_mps(p, above_m, left_m, speed)
         if self.phase is LandingPhase.FLARE:
+            sink = self._flare_sink_mps(p, above_m, left_m, speed)
             # no longer sinking although a firm descent is asked for: the wheels are on the runway. The
             # estimated height cannot tell (it may be half a metre off), and leaving the flare early,
             # still flying, balloons the aircraft and floats it far down the runway.
@@ -96,28 +96,29 @@ class LandingRun:
             self._held_s = self._held_s + dt_s if held else 0.0
             if ctx.landed or self._held_s >= HELD_UP_S or (ctx.jolted and above_m < HELD_BELOW_M):
                 self.phase = LandingPhase.ROLLOUT
+            else:
+                err = float(v[2]) - sink                                              # + sinking too fast
+                self._pitch_i_rad = min(max(self._pitch_i_rad + FLARE_PITCH_I * err * dt_s, -0.2), 0.2)
+                pitch = self._flare_pitch_rad + FLARE_PITCH_P * err + self._pitch_i_rad
+                airspeed = ctx.state.airspeed_mps if math.isfinite(ctx.state.airspeed_mps) else speed
+                throttle = (p["TRIM_THROTTLE"] * 0.01 + FLARE_THROTTLE_P * (p["TECS_LAND_ARSPD"] - airspeed)
+                            + FLARE_THROTTLE_SINK_P * err)
+                return PlaneDemand(path=self.line, pitch_rad=min(pitch, FLARE_PITCH_MAX_RAD),
+                                   throttle=min(max(throttle, 0.0), 1.0))
         if self.phase is LandingPhase.APPROACH:
             # the glide path ends LAND_FLARE_ALT above the landing point, one flare length short of it
             aim_m = self.land_height_m + p["LAND_FLARE_ALT"]
-            slope = max(0.0, self.start_height_m - aim_m) / max(self.length_m - flare_m, MIN_LEG_M)
+            glide_m = max(self.length_m - flare_m, MIN_LEG_M)
+            slope = max(0.0, self.start_height_m - aim_m) / glide_m
             left = max(0.0, left_m - flare_m)
             height = min(self.start_height_m, aim_m + slope * left)
             sinking = 0.0 < left and height < self.start_height_m
             weight = p["TECS_LAND_SPDWGT"]
-            if weight < 0:
-                weight = p["TECS_SPDWEIGHT"] * min(1.0, left / max(self.length_m - flare_m, MIN_LEG_M))
+            if weight < 0:                  # from TECS_SPDWEIGHT where the glide begins to 0 at the flare
+                weight = p["TECS_SPDWEIGHT"] * min(1.0, left / glide_m)
             return PlaneDemand(path=self.line, energy=EnergySetpoint(
                 height, p["TECS_LAND_ARSPD"], landing=True, height_rate_mps=-slope * speed if sinking else 0.0,
                 speed_weight=weight))
-        if self.phase is LandingPhase.FLARE:
-            err = float(v[2]) - sink                                                  # + sinking too fast
-            self._pitch_i_rad = min(max(self._pitch_i_rad + FLARE_PITCH_I * err * dt_s, -0.2), 0.2)
-            pitch = self._flare_pitch_rad + FLARE_PITCH_P * err + self._pitch_i_rad
-            airspeed = ctx.state.airspeed_mps if math.isfinite(ctx.state.airspeed_mps) else speed
-            throttle = (p["TRIM_THROTTLE"] * 0.01 + FLARE_THROTTLE_P * (p["TECS_LAND_ARSPD"] - airspeed)
-                        + FLARE_THROTTLE_SINK_P * err)
-            return PlaneDemand(path=self.line, pitch_rad=min(pitch, FLARE_PITCH_MAX_RAD),
-                               throttle=min(max(throttle, 0.0), 1.0))
         return PlaneDemand(pitch_rad=0.0, throttle=0.0, ground=True, heading_rad=self.bearing_rad)
 
     @staticmethod
