@@ -18,8 +18,8 @@ from flightstack.events import Severity
 
 LAND_ACTIONS = frozenset({4, 5})
 CONTINUE_AUTO = 2
-ACTION_LAND, ACTION_RTL = 1, 2
-LOST = "GCS link lost"           # Autopilot.trigger_failsafe numbering
+ACTION_LAND, ACTION_RTL = 1, 2           # Autopilot.trigger_failsafe numbering
+LOST = "GCS link lost"                   # the failsafe's reason, cleared when heartbeats return
 
 
 class GcsFailsafe:
