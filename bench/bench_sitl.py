@@ -3,10 +3,11 @@
     python bench/bench_sitl.py [--seconds 60] [--state ekf|truth]
 
 Prints, from one run on this machine: bare ``mj_step`` rate, the stack's real-time factor for a hover
-at --speedup 0 without MAVLink, with telemetry streaming at default rates to one connected client and to
-three (each a loopback UDP listener in a process of its own, as a ground station is: :mod:`telemetry_sink`),
-their ratios to bare MuJoCo (the stack's overhead per physics step) and CPU time per step (steadier than
-wall time on a shared machine), and where the time goes (shares of one profiled hover, by component).
+at --speedup 0 without MAVLink, with telemetry streaming at default rates to one connected client, to
+three and to ten (each a loopback UDP listener in a process of its own, as a ground station is:
+:mod:`telemetry_sink`), their ratios to bare MuJoCo (the stack's overhead per physics step) and CPU time
+per step (steadier than wall time on a shared machine), and where the time goes (shares of one profiled
+hover, by component).
 """
 
 from __future__ import annotations
@@ -55,17 +56,20 @@ def main() -> None:
     args = ap.parse_args()
 
     mj_rate = bare_mujoco_steps_per_s()
-    sinks = [TelemetrySink() for _ in range(4)]
+    sinks = [TelemetrySink() for _ in range(14)]
     with_mavlink = hovering_sim(args.state, "/tmp/flightstack-bench-log-mavlink")
     with_mavlink.attach_mavlink([sinks[0].url])
     with_3 = hovering_sim(args.state, "/tmp/flightstack-bench-log-mavlink3")
-    with_3.attach_mavlink([s.url for s in sinks[1:]])
+    with_3.attach_mavlink([s.url for s in sinks[1:4]])
+    with_10 = hovering_sim(args.state, "/tmp/flightstack-bench-log-mavlink10")
+    with_10.attach_mavlink([s.url for s in sinks[4:]])
     sim = hovering_sim(args.state, "/tmp/flightstack-bench-log")
     steps_per_sim_s = 1e6 / sim.dt_us
     print(f"bare MuJoCo mj_step:          {mj_rate:10.0f} steps/s  ({mj_rate / steps_per_sim_s:7.1f}x real time at "
           f"{steps_per_sim_s:.0f} Hz, {1e6 / mj_rate:.1f} us per step)")
     steps = args.seconds * steps_per_sim_s
-    for label, s in (("whole stack", sim), ("  + MAVLink telemetry", with_mavlink), ("  + 3 clients", with_3)):
+    for label, s in (("whole stack", sim), ("  + MAVLink telemetry", with_mavlink), ("  + 3 clients", with_3),
+                     ("  + 10 clients", with_10)):
         t0, cpu0 = time.perf_counter(), time.process_time()
         s.run_for(args.seconds)
         wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
@@ -76,6 +80,7 @@ def main() -> None:
               f"{stack_rate / mj_rate:.3f} of bare MuJoCo, state={args.state})")
     with_mavlink.close()
     with_3.close()
+    with_10.close()
     datagrams, nbytes = sinks[0].close()
     for sink in sinks[1:]:
         sink.close()

@@ -1,11 +1,12 @@
 """``flightstack`` command line. The one place where the autopilot and the simulator are composed:
 ``sitl`` is imported only when a subcommand that flies or reads the simulator runs (``sitl``, ``corpus``,
-``evaluate``, and ``sysid`` for the MJCF's figures it prints beside the identified ones)."""
+``evaluate``, ``sweep``, and ``sysid`` for the MJCF's figures it prints beside the identified ones)."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -14,6 +15,8 @@ import flightstack
 VEHICLES = ("quad", "plane")
 EXPORT_TARGETS = ("torchscript", "onnx", "c")     # flightstack.policy.export.TARGETS, without importing torch
 EVALUATE_CONTROLLERS = ("policy", "pid", "raptor")   # sitl.evaluate.CONTROLLERS, without importing the simulator
+SWEEP_SCENARIOS = ("hover-wind", "square-mission", "throw", "plane-circuit")   # sitl.sweep_scenarios.SCENARIOS
+RAY_HELP = "run on a Ray cluster: auto (the one started here with `ray start`) or its head's HOST:PORT"
 
 
 def _home(text: str) -> tuple[float, ...]:
@@ -71,6 +74,14 @@ def _count(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError("must be at least 1")
     return value
+
+
+def _seeds(text: str) -> list[int]:
+    from flightstack.runs.seeds import parse_seeds
+    try:
+        return parse_seeds(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _controllers(text: str) -> list[str]:
@@ -162,6 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--demo", action="store_true",
                    help="quad: fly a scripted takeoff to 10 m, hover and land; plane: take off, fly a circuit "
                         "and land (AUTO); the state is printed once a second")
+    s.add_argument("--viewer", action="store_true",
+                   help="open MuJoCo's interactive viewer on the vehicle (needs a display; the flight is the "
+                        "same without it)")
     e = sub.add_parser("export", help="export a policy file for hardware: TorchScript, ONNX or C99 source")
     e.add_argument("policy", metavar="POLICY", help="policy file (.pt, flightstack-policy/1), or raptor for the RAPTOR foundation policy")
     e.add_argument("--to", required=True, choices=EXPORT_TARGETS, help="target format")
@@ -173,6 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--duration", type=float, default=20.0,
                    help="sim seconds per flight (default 20; identification flights, every 4th from the first, "
                         "fly their whole ~30 s manoeuvre)")
+    c.add_argument("--workers", type=_count, default=1, help="flights run in parallel processes")
+    c.add_argument("--ray", default=None, metavar="ADDRESS", help=RAY_HELP)
     y = sub.add_parser("sysid", help="identify the quadrotor model from flight logs or a dataset")
     y.add_argument("sources", metavar="DATASET_OR_LOGS", nargs="+", type=Path,
                    help="dataset files (flightstack dataset) and/or flight log folders (or folders of them); "
@@ -191,6 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True, metavar="DIR", help="output folder: policy.pt, checkpoints, curves")
     t.add_argument("--resume", action="store_true", help="continue from the last checkpoint in DIR")
     t.add_argument("--seed", type=int, default=None, help="training seed (default: the config's seed, else 0)")
+    t.add_argument("--seeds", type=_seeds, default=None, metavar="SEEDS",
+                   help="train once per seed (e.g. 1-3), each into DIR/seed<N>, in parallel (--workers, --ray)")
+    t.add_argument("--workers", type=_count, default=1, help="trainings run in parallel processes (with --seeds)")
+    t.add_argument("--ray", default=None, metavar="ADDRESS", help=RAY_HELP)
     t.add_argument("--model", type=Path, default=None, metavar="FILE",
                    help="the vehicle to train on: a QuadModel JSON (flightstack sysid --model), instead of the "
                         "config's [model]")
@@ -206,6 +226,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random throws per controller (default 100, --quick 2)")
     v.add_argument("--quick", action="store_true", help="a tiny suite: one seed, short hovers, few throws")
     v.add_argument("--workers", type=_count, default=1, help="flights run in parallel processes")
+    v.add_argument("--ray", default=None, metavar="ADDRESS", help=RAY_HELP)
+    w = sub.add_parser("sweep", help="fly a seeded scenario once per seed (process pool or Ray) and tabulate it")
+    w.add_argument("scenario", metavar="SCENARIO",
+                   help=f"built-in ({', '.join(SWEEP_SCENARIOS)}) or FILE.py:FUNCTION, a function of the seed "
+                        f"returning a sitl.sweep_scenarios.Outcome")
+    w.add_argument("--seeds", required=True, type=_seeds, metavar="SEEDS", help="e.g. 1-1000 or 1,5,9")
+    w.add_argument("--workers", type=_count, default=os.cpu_count() or 1,
+                   help="processes on this machine (default: one per core)")
+    w.add_argument("--ray", default=None, metavar="ADDRESS", help=RAY_HELP)
+    w.add_argument("--out", type=Path, default=None, metavar="DIR", help="also write sweep.csv and sweep.json there")
     d = sub.add_parser("dataset", help="build a training dataset (one Parquet file) from flight logs and tlogs")
     d.add_argument("logs", metavar="LOGS", nargs="+", type=Path,
                    help="flightstack log folders (or a folder of them, e.g. a corpus) and/or MAVLink .tlog files")
@@ -236,6 +266,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "evaluate":
         from sitl.evaluate import run_evaluate
         return run_evaluate(args)
+    if args.command == "sweep":
+        from sitl.sweep import run_sweep_cli
+        return run_sweep_cli(args)
     if args.command == "sysid":
         return _run_sysid(args)
     if args.command == "dataset":

@@ -2,8 +2,8 @@
 reader opens.
 
 The steps go to FILE (default ``LOG/flight.csv`` or ``LOG/flight.parquet``), the events beside it as
-``<stem>_events<suffix>``. CSV holds the values only, each float64 written as the shortest decimal that
-reads back to the same number (``nan`` for a missing reading); Parquet also keeps the schema metadata
+``<stem>_events<suffix>``. CSV holds the values only, each written as the shortest decimal that reads back
+to the same number of its column's type (float64, float32 or integer; ``nan`` for a missing reading); Parquet also keeps the schema metadata
 (``flightstack.run``: seed, params, home, …). Exit codes: 0 written; 2 a log that cannot be read or a file
 that cannot be written.
 """

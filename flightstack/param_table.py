@@ -87,6 +87,12 @@ MOTOR_FAILURE_PARAMS = [
       "yaw spinning (0 off, 1 on)", integer=True),
 ]
 
+#: flightstack/copter/crash_check.py (on by default, as ArduCopter's)
+CRASH_CHECK_PARAMS = [
+    P("FS_CRASH_CHECK", 1, 0, 1, "", "crash check: disarm when the attitude is 30° from its setpoint for 2 s "
+      "without accelerating (tipped over on something; 0 off, 1 disarm)", integer=True),
+]
+
 COMMANDER_PARAMS = [
     P("ARMING_CHECK", 1, 0, 1, "", "run pre-arm checks (0 skip, 1 all)", integer=True),
     P("DISARM_DELAY", 10.0, 0.0, 127.0, "s", "auto-disarm after this long landed and idle (0 off)"),
@@ -105,7 +111,7 @@ COMMANDER_PARAMS = [
 def all_params() -> list[P]:
     """The whole table: control, navigation, commander, then each subsystem's own declarations."""
     return CONTROL_PARAMS + NAVIGATION_PARAMS + COMMANDER_PARAMS + INS_PARAMS + MAVLINK_PARAMS + NN_PARAMS \
-        + FAILSAFE_PARAMS + MOTOR_FAILURE_PARAMS
+        + FAILSAFE_PARAMS + MOTOR_FAILURE_PARAMS + CRASH_CHECK_PARAMS
 
 
 PARAMS = all_params()

@@ -236,23 +236,39 @@ def plan_corpus(flights: int, seed: int, duration_s: float) -> list[tuple[int, S
     return plan
 
 
-def generate_corpus(out_dir: str | Path, flights: int, seed: int, duration_s: float = 20.0) -> list[Path]:
+@dataclass(frozen=True)
+class CorpusFlight:
+    """One flight of the plan, as a job for :func:`fly_planned` (in this process, a worker or on Ray)."""
+    folder: Path
+    seed: int
+    scenario: Scenario
+    duration_s: float
+
+
+def fly_planned(flight: CorpusFlight) -> float:
+    return fly_flight(flight.folder, flight.seed, flight.scenario, flight.duration_s)
+
+
+def generate_corpus(out_dir: str | Path, flights: int, seed: int, duration_s: float = 20.0, workers: int = 1,
+                    ray_address: str | None = None) -> list[Path]:
     """Fly ``flights`` seeded scenarios into ``out_dir/flight_000`` ... (overwriting those folders' logs) and
     list them in ``out_dir/corpus.json``; returns the log folders. The same ``seed`` gives the same flights,
-    bit for bit."""
+    bit for bit, flown one after another, on ``workers`` processes or on the Ray cluster at ``ray_address``
+    (:func:`flightstack.runs.parallel.run_many`; on a cluster of several machines ``out_dir`` must be a
+    folder they share)."""
+    from flightstack.runs.parallel import run_many
     if flights < 1 or not duration_s > 0:
         raise ValueError("flights must be ≥ 1 and duration_s > 0")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    folders, listing = [], []
-    for i, (flight_seed, scenario) in enumerate(plan_corpus(flights, seed, duration_s)):
-        folder = out_dir / f"flight_{i:03d}"
-        flown_s = fly_flight(folder, flight_seed, scenario, duration_s)
-        folders.append(folder)
-        listing.append({"folder": folder.name, "seed": flight_seed, "sim_s": flown_s, "scenario": asdict(scenario)})
+    plan = [CorpusFlight(out_dir.resolve() / f"flight_{i:03d}", flight_seed, scenario, duration_s)
+            for i, (flight_seed, scenario) in enumerate(plan_corpus(flights, seed, duration_s))]
+    flown = run_many(fly_planned, plan, workers, ray_address)
+    listing = [{"folder": f.folder.name, "seed": f.seed, "sim_s": flown_s, "scenario": asdict(f.scenario)}
+               for f, flown_s in zip(plan, flown)]
     (out_dir / CORPUS_FILE).write_text(json.dumps({"seed": seed, "duration_s": duration_s, "flights": listing},
                                                   indent=1))
-    return folders
+    return [out_dir / f.folder.name for f in plan]
 
 
 def describe(entry: dict) -> str:
@@ -273,11 +289,15 @@ def run_corpus(args: argparse.Namespace) -> int:
         print("flightstack corpus: --flights must be at least 1 and --duration a number of seconds > 0",
               file=sys.stderr)
         return 2
+    from flightstack.runs.ray_cluster import RayUnavailable
     wall = time.perf_counter()
     try:
-        folders = generate_corpus(args.out, args.flights, args.seed, args.duration)
+        folders = generate_corpus(args.out, args.flights, args.seed, args.duration, args.workers, args.ray)
     except OSError as exc:
         print(f"flightstack corpus: cannot write {args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except RayUnavailable as exc:
+        print(f"flightstack corpus: {exc}", file=sys.stderr)
         return 1
     listing = json.loads((Path(args.out) / CORPUS_FILE).read_text())["flights"]
     for folder, entry in zip(folders, listing):

@@ -258,31 +258,49 @@ class DaggerRound:
 CORPUS_NOISE_RADPS = (0.0, 0.4, 1.0)
 
 
-def fly_corpus(out_dir: Path, seed: int, flights: int) -> list[Path]:
-    """``flights`` seeded PID training flights, their rate setpoints disturbed as :data:`CORPUS_NOISE_RADPS`."""
-    folders = []
-    for k in range(flights):
-        folder = Path(out_dir) / f"pid_{k:03d}"
-        fly_training_flight(folder, seed * 10_000 + 5_000 + k, legs=8,
-                            noise_radps=CORPUS_NOISE_RADPS[k % len(CORPUS_NOISE_RADPS)])
-        folders.append(folder)
-    return folders
+@dataclass(frozen=True)
+class TrainingFlight:
+    """One flight of the corpus or a DAgger round, a job for :func:`fly_job`."""
+    log_dir: Path
+    seed: int
+    policy_path: Path | None = None
+    legs: int = LEGS_PER_FLIGHT
+    noise_radps: float = 0.0
+
+
+def fly_job(flight: TrainingFlight) -> FlightReport:
+    return fly_training_flight(flight.log_dir, flight.seed, flight.policy_path, legs=flight.legs,
+                               noise_radps=flight.noise_radps)
+
+
+def fly_corpus(out_dir: Path, seed: int, flights: int, workers: int = 1, ray_address: str | None = None) -> list[Path]:
+    """``flights`` seeded PID training flights, their rate setpoints disturbed as :data:`CORPUS_NOISE_RADPS`
+    (through :func:`flightstack.runs.parallel.run_many`: ``workers`` processes or the Ray cluster at
+    ``ray_address``)."""
+    from flightstack.runs.parallel import run_many
+    jobs = [TrainingFlight(Path(out_dir).resolve() / f"pid_{k:03d}", seed * 10_000 + 5_000 + k, legs=8,
+                           noise_radps=CORPUS_NOISE_RADPS[k % len(CORPUS_NOISE_RADPS)]) for k in range(flights)]
+    run_many(fly_job, jobs, workers, ray_address)
+    return [Path(out_dir) / job.log_dir.name for job in jobs]
 
 
 def dagger(config: dict, out_dir: Path, seed: int, rounds: int = 3, flights_per_round: int = 6,
            evaluate_each: bool = True, retrain_epochs: int | None = None,
-           corpus_flights: int = 36) -> list[DaggerRound]:
+           corpus_flights: int = 36, workers: int = 1, ray_address: str | None = None) -> list[DaggerRound]:
     """Behaviour cloning (round 0) on the config's logs, or without any on ``corpus_flights`` PID flights
     flown first (:func:`fly_corpus`), then ``rounds`` × (fly the latest policy on ``flights_per_round``
     new seeded flights → relabel those logs with the PID → aggregate → retrain, warm-started from the
-    latest policy)."""
+    latest policy). The flights of the corpus and of each round run through
+    :func:`flightstack.runs.parallel.run_many` (``workers`` processes, or the Ray cluster at ``ray_address``)."""
     from flightstack.learning import bc
+    from flightstack.runs.parallel import run_many
 
     out_dir = Path(out_dir)
     span = bc.span_from_name(config.get("span", "position..rate"))
     stride = int(config.get("stride", 4))
     if not config.get("logs") and not config.get("dataset"):
-        config = {**config, "logs": [str(p) for p in fly_corpus(out_dir / "corpus", seed, corpus_flights)]}
+        config = {**config, "logs": [str(p) for p in fly_corpus(out_dir / "corpus", seed, corpus_flights, workers,
+                                                                ray_address)]}
     extra = {**bc.augmentation(config), "val_fraction": float(config.get("val_fraction", 0.15))}
     parts = [bc.demonstrations([f], span, True, stride, seed=seed + k, **extra)
              for k, f in enumerate(bc.load_flights(config))]
@@ -293,11 +311,13 @@ def dagger(config: dict, out_dir: Path, seed: int, rounds: int = 3, flights_per_
     for r in range(rounds + 1):
         flown: list[FlightReport] = []
         if policy is not None:
-            for k in range(flights_per_round):
-                log_dir = out_dir / f"round_{r}" / f"flight_{k}"
-                flown.append(fly_training_flight(log_dir, seed * 10_000 + r * 100 + k, policy))
-                parts.append(bc.demonstrations([bc.flight_from_log(log_dir)], span, True, stride,
-                                               seed=seed * 10_000 + r * 100 + k, **extra))
+            jobs = [TrainingFlight(out_dir.resolve() / f"round_{r}" / f"flight_{k}", seed * 10_000 + r * 100 + k,
+                                   Path(policy).resolve()) for k in range(flights_per_round)]
+            flown = run_many(fly_job, jobs, workers, ray_address)
+            for job in jobs:
+                log_dir = out_dir / f"round_{r}" / job.log_dir.name
+                parts.append(bc.demonstrations([bc.flight_from_log(log_dir)], span, True, stride, seed=job.seed,
+                                               **extra))
                 sources.append(str(log_dir))
         round_config = {**config, "logs": list(sources)}         # what the fit learnt from (provenance)
         if policy is not None:
@@ -333,12 +353,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--retrain-epochs", type=int, default=None)
     parser.add_argument("--corpus-flights", type=int, default=36, help="PID flights flown first when the "
                         "config names no logs")
+    parser.add_argument("--workers", type=int, default=1, help="flights run in parallel processes")
+    parser.add_argument("--ray", default=None, metavar="ADDRESS", help="run the flights on a Ray cluster")
     args = parser.parse_args(argv)
     config = tomllib.loads(args.config.read_text())
     t0 = time.perf_counter()
     print(f"PID: {evaluate(None).row()}", flush=True)
     dagger(config, args.out, args.seed, args.rounds, args.flights, retrain_epochs=args.retrain_epochs,
-           corpus_flights=args.corpus_flights)
+           corpus_flights=args.corpus_flights, workers=args.workers, ray_address=args.ray)
     print(f"wall time {time.perf_counter() - t0:.0f} s")
     return 0
 

@@ -2,7 +2,7 @@
 cascade and RAPTOR side by side, printed as a table and saved as CSV + PNG.
 
     flightstack evaluate POLICY [--controllers policy,pid,raptor] [--out DIR] [--seed S] [--throws N]
-                                [--quick] [--workers W]
+                                [--quick] [--workers W | --ray ADDRESS]
 
 The scenarios (:mod:`sitl.eval_scenarios`), seeds S, S+1, ... wherever a figure is a mean or worst over
 flights, the same seeds and throws for every controller:
@@ -14,7 +14,8 @@ flights, the same seeds and throws for every controller:
 * height lost when NN_ENABLE hands a PID hover to the policy (worst seed);
 * N random physical throws from a hover (:mod:`sitl.throw`), the count recovered.
 
-Every flight is independent and seeded, so ``--workers 2`` gives the same figures as one worker.
+Every flight is independent and seeded, so ``--workers 2``, or ``--ray`` on a Ray cluster
+(:mod:`flightstack.runs.parallel`), gives the same figures as one worker.
 """
 
 from __future__ import annotations
@@ -114,22 +115,15 @@ def suite_jobs(specs: list, size: SuiteSize, seed: int) -> list[Job]:
     return jobs
 
 
-def _init_worker() -> None:
-    import torch
-    torch.set_num_threads(1)
-
-
-def run_jobs(jobs: list[Job], workers: int) -> list[dict]:
-    """Results in the order of ``jobs``; with ``workers`` > 1 in a process pool (each flight is seeded
-    and independent, so the figures do not depend on which worker flew it)."""
+def run_jobs(jobs: list[Job], workers: int, ray_address: str | None = None) -> list[dict]:
+    """Results in the order of ``jobs``, through :func:`flightstack.runs.parallel.iter_many`: in this
+    process, on ``workers`` processes, or on the Ray cluster at ``ray_address`` (each flight is seeded and
+    independent, so the figures do not depend on which worker flew it)."""
     from tqdm import tqdm
+
+    from flightstack.runs.parallel import iter_many
     progress = {"total": len(jobs), "desc": "flights", "unit": "flight", "disable": None, "file": sys.stderr}
-    if workers <= 1:
-        _init_worker()
-        return [run_job(j) for j in tqdm(jobs, **progress)]
-    import multiprocessing
-    with multiprocessing.get_context("spawn").Pool(workers, initializer=_init_worker) as pool:
-        return list(tqdm(pool.imap(run_job, jobs), **progress))
+    return list(tqdm(iter_many(run_job, jobs, workers, ray_address), **progress))
 
 
 @dataclass
@@ -176,10 +170,11 @@ def summarise(specs: list, jobs: list[Job], results: list[dict]) -> SuiteResult:
     return SuiteResult(summary, throws, traces, failures, 0.0)
 
 
-def run_suite(specs: list, size: SuiteSize, seed: int, workers: int = 1) -> SuiteResult:
+def run_suite(specs: list, size: SuiteSize, seed: int, workers: int = 1,
+              ray_address: str | None = None) -> SuiteResult:
     start = time.perf_counter()
     jobs = suite_jobs(specs, size, seed)
-    result = summarise(specs, jobs, run_jobs(jobs, workers))
+    result = summarise(specs, jobs, run_jobs(jobs, workers, ray_address))
     return replace(result, wall_s=time.perf_counter() - start)
 
 
@@ -274,7 +269,12 @@ def run_evaluate(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as exc:
         print(f"flightstack evaluate: error: {exc}", file=sys.stderr)
         return 2
-    result = run_suite(specs, size, args.seed, args.workers)
+    from flightstack.runs.ray_cluster import RayUnavailable
+    try:
+        result = run_suite(specs, size, args.seed, args.workers, args.ray)
+    except RayUnavailable as exc:
+        print(f"flightstack evaluate: error: {exc}", file=sys.stderr)
+        return 1
     print(format_table(result))
     paths = write_outputs(result, Path(args.out))
     print(f"{result.wall_s:.0f} s wall; wrote {', '.join(map(str, paths))}")

@@ -84,6 +84,16 @@ def run_sitl(args: argparse.Namespace) -> int:
         sim.close()
         print(f"flightstack sitl: error: MAVLink: {exc}", file=sys.stderr)
         return 2
+    viewer = None
+    if args.viewer:
+        from sitl.viewer import LiveViewer, ViewerUnavailable
+        try:
+            viewer = LiveViewer(args.vehicle)
+        except ViewerUnavailable as exc:
+            sim.close()
+            print(f"flightstack sitl: error: {exc}", file=sys.stderr)
+            return 2
+        sim.step_hooks.append(viewer)
     signal.signal(signal.SIGTERM, lambda *_: sim.stop())
     signal.signal(signal.SIGINT, lambda *_: sim.stop())
     sim.autopilot.events.subscribe(lambda e: print(f"[{e.t_us / 1e6:8.2f}s] {e.severity.name}: {e.text}",
@@ -105,6 +115,8 @@ def run_sitl(args: argparse.Namespace) -> int:
         print(f"policy: {p.name} ({p.span} → {p.span.output}, {p.rate_hz:g} Hz) from {p.path}, "
               f"{'engaged from boot' if args.controller == 'neural' else 'in shadow (NN_ENABLE=1 engages)'}",
               flush=True)
+    if viewer is not None:
+        print("viewer: MuJoCo's viewer is open (closing it leaves the flight running)", flush=True)
     print("MAVLink: " + ", ".join(f"{t.url} (local {h}:{p})" for t, (h, p) in
                                   zip(endpoint.transports, endpoint.local_addresses))
           + (", signed" if args.signing_key else ""), flush=True)
@@ -113,6 +125,9 @@ def run_sitl(args: argparse.Namespace) -> int:
         sim.run()
     finally:
         sim.close()
+        if viewer is not None:
+            print(f"viewer: {viewer.frames} frames drawn", flush=True)
+            viewer.close()
     wall = time.perf_counter() - wall0
     print(f"done: {sim.time_s:.1f} s sim in {wall:.1f} s wall ({sim.time_s / max(wall, 1e-9):.1f}x real time)")
     return 0

@@ -209,24 +209,40 @@ def evaluate_circuit(seed: int, policy_path: Path | None = None, wind: WindConfi
     return CircuitResult(*(float(v) for v in np.sqrt(np.mean(err ** 2, axis=0))), landed, float(np.mean(r[air, 4])))
 
 
+@dataclass(frozen=True)
+class PlaneFlight:
+    """One logged corpus flight, a job for :func:`fly_logged`: ``kind`` "excitation" or "circuit"."""
+    kind: str
+    folder: Path
+    seed: int
+    policy_path: Path | None = None
+
+
+def fly_logged(flight: PlaneFlight) -> Path:
+    if flight.kind == "excitation":
+        return fly_excitation(flight.folder, flight.seed, flight.policy_path)
+    fly_circuit(flight.folder, flight.seed, flight.policy_path)
+    return flight.folder
+
+
 def fly_corpus(out_dir: Path, seed: int, excitation: int = 6, circuits: int = 3,
-               policy_path: Path | None = None) -> list[Path]:
+               policy_path: Path | None = None, workers: int = 1, ray_address: str | None = None) -> list[Path]:
     """``excitation`` excitation flights and ``circuits`` circuits, seeds ``seed``, ``seed + 1``, …, logged
-    under ``out_dir`` (one folder each); flown by the policy when given (DAgger)."""
-    out_dir = Path(out_dir)
+    under ``out_dir`` (one folder each); flown by the policy when given (DAgger). The flights run through
+    :func:`flightstack.runs.parallel.run_many` (``workers`` processes, or the Ray cluster at ``ray_address``)."""
+    from flightstack.runs.parallel import run_many
+    out_dir = Path(out_dir).resolve()
     tag = "policy" if policy_path is not None else "pid"
-    folders = []
-    for k in range(excitation):
-        folders.append(fly_excitation(out_dir / f"excitation-{tag}-seed{seed + k}", seed + k, policy_path))
-    for k in range(circuits):
-        folder = out_dir / f"circuit-{tag}-seed{seed + excitation + k}"
-        fly_circuit(folder, seed + excitation + k, policy_path)
-        folders.append(folder)
-    return folders
+    policy_path = Path(policy_path).resolve() if policy_path is not None else None
+    flights = [PlaneFlight("excitation", out_dir / f"excitation-{tag}-seed{seed + k}", seed + k, policy_path)
+               for k in range(excitation)]
+    flights += [PlaneFlight("circuit", out_dir / f"circuit-{tag}-seed{seed + k}", seed + k, policy_path)
+                for k in range(excitation, excitation + circuits)]
+    return run_many(fly_logged, flights, workers, ray_address)
 
 
 def dagger(config: dict, out_dir: Path, seed: int, corpus: Sequence[Path], rounds: int = 2,
-           excitation: int = 3, circuits: int = 1) -> Path:
+           excitation: int = 3, circuits: int = 1, workers: int = 1, ray_address: str | None = None) -> Path:
     """DAgger around :func:`~flightstack.learning.plane_bc.fit_plane_bc`: fit on ``corpus``, then
     ``rounds`` times fly the policy (``excitation`` + ``circuits`` flights), relabel everything flown so far
     and fit again. Returns the last policy file; each round's is ``out_dir/round<k>/policy.pt``."""
@@ -237,22 +253,34 @@ def dagger(config: dict, out_dir: Path, seed: int, corpus: Sequence[Path], round
     fit = fit_plane_bc(config, out_dir / "round0", seed, [flight_from_log(f) for f in folders])
     print(f"round 0: {len(folders)} flights, val loss {fit.val_loss:.4f}, {fit.seconds:.1f} s", flush=True)
     for k in range(1, rounds + 1):
-        folders += fly_corpus(out_dir / "flights", seed + 1000 * k, excitation, circuits, policy_path=fit.path)
+        folders += fly_corpus(out_dir / "flights", seed + 1000 * k, excitation, circuits, fit.path, workers,
+                              ray_address)
         fit = fit_plane_bc(config, out_dir / f"round{k}", seed, [flight_from_log(f) for f in folders])
         print(f"round {k}: {len(folders)} flights, val loss {fit.val_loss:.4f}, {fit.seconds:.1f} s", flush=True)
     return fit.path
 
 
-def comparison(policy_path: Path, seed: int) -> list[str]:
-    """The evaluation table, PID against the policy: the roll and pitch steps and the circuit."""
+def compared_flight(job: tuple[str, int, Path | None]) -> StepResult | CircuitResult:
+    """One flight of :func:`comparison`: ("roll" | "pitch" | "circuit", seed, policy or None for PID)."""
+    what, seed, policy_path = job
+    return evaluate_circuit(seed, policy_path) if what == "circuit" else attitude_step(seed, what, policy_path)
+
+
+def comparison(policy_path: Path, seed: int, workers: int = 1, ray_address: str | None = None) -> list[str]:
+    """The evaluation table, PID against the policy: the roll and pitch steps and the circuit (its six
+    flights through :func:`flightstack.runs.parallel.run_many`)."""
+    from flightstack.runs.parallel import run_many
+    policy_path = Path(policy_path).resolve()
+    jobs = [(what, seed, p) for what in ("roll", "pitch", "circuit") for p in (None, policy_path)]
+    flown = dict(zip(((what, p) for what, _, p in jobs), run_many(compared_flight, jobs, workers, ray_address)))
     lines = [f"{'scenario':<26}{'PID':>12}{'policy':>12}{'policy/PID':>12}  neural share"]
     for axis in ("roll", "pitch"):
-        pid, nn = attitude_step(seed, axis), attitude_step(seed, axis, policy_path)
+        pid, nn = flown[axis, None], flown[axis, policy_path]
         lines.append(f"{'10 deg ' + axis + ' step RMS (deg)':<26}{pid.rms_error_deg:>12.3f}{nn.rms_error_deg:>12.3f}"
                      f"{nn.rms_error_deg / pid.rms_error_deg:>12.3f}  {100 * nn.neural_fraction:.0f} %")
         lines.append(f"{'  rise 90 % (s)':<26}{pid.rise_s:>12.3f}{nn.rise_s:>12.3f}")
         lines.append(f"{'  overshoot (%)':<26}{100 * pid.overshoot:>12.1f}{100 * nn.overshoot:>12.1f}")
-    pid, nn = evaluate_circuit(seed), evaluate_circuit(seed, policy_path)
+    pid, nn = flown["circuit", None], flown["circuit", policy_path]
     for name, a, b in (("circuit roll RMS (deg)", pid.roll_rms_deg, nn.roll_rms_deg),
                        ("circuit pitch RMS (deg)", pid.pitch_rms_deg, nn.pitch_rms_deg)):
         lines.append(f"{name:<26}{a:>12.3f}{b:>12.3f}{b / a:>12.3f}  {100 * nn.neural_fraction:.0f} %")
@@ -261,7 +289,8 @@ def comparison(policy_path: Path, seed: int) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m sitl.plane_attitude corpus OUT | dagger CONFIG OUT | evaluate POLICY``."""
+    """``python -m sitl.plane_attitude corpus OUT | dagger CONFIG OUT | evaluate POLICY``, each with
+    ``[--workers N | --ray ADDRESS]``."""
     import argparse
     import time
 
@@ -281,16 +310,21 @@ def main(argv: list[str] | None = None) -> int:
     e = sub.add_parser("evaluate", help="roll step, pitch step and circuit: PID against the policy")
     e.add_argument("policy", type=Path)
     e.add_argument("--seed", type=int, default=1)
+    for command in (c, d, e):
+        command.add_argument("--workers", type=int, default=1, help="flights run in parallel processes")
+        command.add_argument("--ray", default=None, metavar="ADDRESS", help="run the flights on a Ray cluster")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     if args.command == "corpus":
-        folders = fly_corpus(args.out, args.seed, args.excitation, args.circuits)
+        folders = fly_corpus(args.out, args.seed, args.excitation, args.circuits, None, args.workers, args.ray)
         print(f"{len(folders)} flights under {args.out}")
     elif args.command == "dagger":
         from flightstack.learning.train import load_config
-        print(f"wrote {dagger(load_config(args.config), args.out, args.seed, sorted(args.corpus.iterdir()), args.rounds)}")
+        policy = dagger(load_config(args.config), args.out, args.seed, sorted(args.corpus.iterdir()), args.rounds,
+                        workers=args.workers, ray_address=args.ray)
+        print(f"wrote {policy}")
     else:
-        print("\n".join(comparison(args.policy, args.seed)))
+        print("\n".join(comparison(args.policy, args.seed, args.workers, args.ray)))
     print(f"wall time {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -32,6 +32,7 @@ from flightstack.autopilot import Autopilot
 from flightstack.command_result import CommandResult
 from flightstack.copter.copter import Copter
 from flightstack.copter.trace import TRACE_COLUMNS
+from flightstack.estimation.innovations import INNOVATION_COLUMNS
 from flightstack.events import Event
 from flightstack.logs.flight_log import FlightLogWriter
 from flightstack.params import ParamStore, default_store
@@ -296,6 +297,7 @@ class Simulation:
         r[39:43] = t.quat
         r[43:46] = t.rate_frd_radps
         r[46:49] = self.wind_ned_mps
+        r[49:len(STATE_COLUMNS)] = self.autopilot.estimator.innovations
         r[len(STATE_COLUMNS):len(self._state_columns)] = self.autopilot.trace
         if self._nn_sizes is not None:
             self._log_policy(r, len(self._state_columns))
@@ -362,7 +364,7 @@ STATE_COLUMNS = (
     + _vec("est_pos", "ned", "m") + _vec("est_vel", "ned", "mps") + [f"est_q{a}" for a in "xyzw"]
     + _vec("est_rate", "xyz", "radps")
     + _vec("truth_pos", "ned", "m") + _vec("truth_vel", "ned", "mps") + [f"truth_q{a}" for a in "xyzw"]
-    + _vec("truth_rate", "xyz", "radps") + _vec("wind", "ned", "mps")
+    + _vec("truth_rate", "xyz", "radps") + _vec("wind", "ned", "mps") + list(INNOVATION_COLUMNS)
 )
 #: the quad's flight-log step columns
 LOG_COLUMNS = STATE_COLUMNS + TRACE_COLUMNS

@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from flightstack.estimation.innovations import empty_innovations
 from flightstack.sensor_sample import SensorSample
 from flightstack.vehicle_state import VehicleState
 from sitl.vehicle import TruthState
@@ -23,6 +24,8 @@ class TruthEstimator:
     position_valid = True
     in_air = False
     yaw_resets = 0
+    innovations = empty_innovations()     # nothing is fused
+    position_reset_ned_m = (0.0, 0.0, 0.0)
 
     def __init__(self, truth: Callable[[], TruthState], home: tuple[float, float, float], airspeed: bool = False):
         """``airspeed``: hand over the true airspeed too (a vehicle with an airspeed sensor)."""

@@ -9,8 +9,10 @@ stationary standard deviation ``σ``, started from its stationary distribution. 
 standard deviation is half the horizontal one: the low-altitude ratio σ_w/σ_u ≈ 0.5 of the
 MIL-F-8785C / MIL-HDBK-1797 turbulence model at a few tens of metres above ground.
 
-Samples are produced in blocks (the recursion run by ``scipy.signal.lfilter``), so a call to
-:meth:`Wind.sample` is an index into a pre-computed array.
+Samples are produced in blocks, so a call to :meth:`Wind.sample` is an index into a pre-computed array.
+The recursion runs on Python floats, in the order of operations of ``scipy.signal.lfilter`` (the same bits):
+a block of 4096 steps costs about a millisecond every 10 sim seconds, and importing ``scipy.signal`` for it
+cost a third of the SITL's start-up.
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import lfilter
 
 VERTICAL_GUST_RATIO = 0.5
 BLOCK_STEPS = 4096
@@ -65,10 +66,21 @@ class Wind:
     def _refill(self) -> None:
         a = self._a
         drive = self._rng.standard_normal((BLOCK_STEPS, 3)) * (self._sigma_mps * math.sqrt(1.0 - a * a))
-        # x[k] = a x[k-1] + drive[k], continuing from the last gust of the previous block.
-        gust, _ = lfilter([1.0], [1.0, -a], drive, axis=0, zi=(a * self._gust_mps)[None, :])
+        gust = np.array([_first_order(a, axis, a * start) for axis, start in zip(drive.T.tolist(),
+                                                                                 self._gust_mps.tolist())]).T
         self._gust_mps = gust[-1].copy()
         block = gust + self.steady_ned_mps
         block.flags.writeable = False
         self._block = block
         self._next = 0
+
+
+def _first_order(a: float, drive: list[float], carried: float) -> list[float]:
+    """``x[k] = drive[k] + a x[k-1]`` with ``a x[-1] = carried``: lfilter's direct form II transposed for
+    b = [1], a = [1, −a], operation for operation."""
+    out, z = [], carried
+    for d in drive:
+        x = d + z
+        out.append(x)
+        z = a * x
+    return out

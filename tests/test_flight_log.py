@@ -1,4 +1,5 @@
-"""Flight log: round trip, survival of kill -9 and cut files, clear errors for garbage."""
+"""Flight log: round trip, storage types and compression, survival of kill -9 and cut files, clear errors
+for garbage, format-2 logs still read."""
 
 from __future__ import annotations
 
@@ -10,10 +11,14 @@ import textwrap
 import time
 from pathlib import Path
 
+import json
+
 import numpy as np
 import pyarrow as pa
 import pytest
 
+from flightstack.logs import flight_log
+from flightstack.logs.column_types import step_column_type
 from flightstack.logs.flight_log import (EVENTS_FILE, FLIGHT_FILE, FlightLog, FlightLogError, FlightLogWriter,
                                          read_flight_log)
 
@@ -30,9 +35,9 @@ def _rows(n: int) -> np.ndarray:
     return np.column_stack([i * 0.0025, np.sin(i), i + 0.5])
 
 
-def _write(folder: Path, n_rows: int, flush_rows: int) -> np.ndarray:
+def _write(folder: Path, n_rows: int, flush_rows: int, **layout) -> np.ndarray:
     rows = _rows(n_rows)
-    with FlightLogWriter(folder, COLUMNS, RUN, flush_rows=flush_rows) as log:
+    with FlightLogWriter(folder, COLUMNS, RUN, flush_rows=flush_rows, **layout) as log:
         log.event(**EVENTS[0])
         for r in rows:
             log.append(r)
@@ -217,7 +222,7 @@ def _assert_written_prefix(log: FlightLog, rows: np.ndarray) -> None:
 def test_a_flipped_value_is_not_read_back(tmp_path):
     """Arrow IPC has no checksum of its own: without the per-batch CRC this 5.5 would read back as
     5.500000000000001, in a log that looks whole."""
-    rows = _write(tmp_path, 14, flush_rows=4)
+    rows = _write(tmp_path, 14, flush_rows=4, compression=None)
     data = bytearray((tmp_path / FLIGHT_FILE).read_bytes())
     at = data.find(np.float64(5.5).tobytes())            # motor_0 of row 5, in the second batch
     assert at > 0 and data.count(np.float64(5.5).tobytes()) == 1
@@ -292,3 +297,137 @@ def test_garbage_files_raise_flight_log_error(tmp_path):
 
     with pytest.raises(FlightLogError, match="cannot read"):
         read_flight_log(tmp_path / "missing")
+
+
+TYPED = {"t_s": pa.float64(), "t_us": pa.int64(), "mode": pa.int8(), "armed": pa.int8(), "nn_called": pa.int8(),
+         "est_pos_n_m": pa.float64(), "sp_vel_d_mps": pa.float64(), "hover_thrust": pa.float64(),
+         "nn_obs_0": pa.float64(), "gps_lat_deg": pa.float64(), "gps_fix": pa.float32(),
+         "imu_gyro_x_radps": pa.float32(), "truth_qw": pa.float32(), "motor_2": pa.float64(),
+         "out_torque_x_nm": pa.float64(), "innov_gps_pos_n_m": pa.float32(), "some_new_column": pa.float32()}
+
+
+def test_step_columns_are_stored_as_documented(tmp_path):
+    """The README's rule: integers and flags as integers, what relabelling replays as float64, the rest
+    (and any column the rule does not name) as float32; every column reads back as float64."""
+    names = list(TYPED)
+    rng = np.random.default_rng(5)
+    rows = rng.normal(size=(9, len(names)))
+    rows[:, names.index("t_us")] = np.arange(9) * 2500
+    for flag in ("mode", "armed", "nn_called"):
+        rows[:, names.index(flag)] = rng.integers(0, 5, 9)
+    with FlightLogWriter(tmp_path, names, RUN, flush_rows=4) as log:
+        for r in rows:
+            log.append(r)
+    assert {n: step_column_type(n) for n in names} == TYPED
+    read = read_flight_log(tmp_path)
+    assert dict(zip(read.table.schema.names, read.table.schema.types)) == TYPED
+    for j, name in enumerate(names):
+        stored = rows[:, j].astype(TYPED[name].to_pandas_dtype())
+        np.testing.assert_array_equal(read.table.column(name).to_numpy(), stored)
+        assert read.column(name).dtype == np.float64
+        np.testing.assert_array_equal(read.column(name), stored.astype(np.float64))
+
+
+def test_integer_columns_refuse_what_they_cannot_hold(tmp_path):
+    with FlightLogWriter(tmp_path, ["t_s", "mode"], RUN, flush_rows=2) as log:
+        log.append(np.array([0.0, 4.0]))
+        with pytest.raises(ValueError, match=r"\['mode'\] are stored as int8"):
+            log.append(np.array([0.1, np.nan]))          # fills the batch: refused, not written as garbage
+    assert len(read_flight_log(tmp_path)) == 0
+    with pytest.raises(ValueError, match="int8"):
+        with FlightLogWriter(tmp_path, ["mode"], RUN, flush_rows=2) as log:
+            log.append(np.array([300.0]))                # refused by close()
+
+
+def test_compressed_log_opens_with_plain_pyarrow(tmp_path):
+    """flight.arrow is compressed (LZ4) by Arrow IPC itself: pyarrow's own stream reader (any Arrow reader
+    with the codec) decompresses it, and it is much smaller than the same rows uncompressed."""
+    rows = np.column_stack([np.arange(4000) * 0.0025, np.full(4000, 1.25), np.repeat(np.arange(40.0), 100)])
+    for folder, layout in ((tmp_path / "default", {}), (tmp_path / "none", {"compression": None})):
+        with FlightLogWriter(folder, COLUMNS, RUN, **layout) as log:
+            for r in rows:
+                log.append(r)
+    steps = pa.ipc.open_stream(tmp_path / "default" / FLIGHT_FILE).read_all()
+    np.testing.assert_array_equal(steps.column("t_s").to_numpy(), rows[:, 0])
+    np.testing.assert_array_equal(steps.column("motor_0").to_numpy(), rows[:, 2])
+    assert json.loads(steps.schema.metadata[b"flightstack.run"]) == RUN
+    assert steps.schema.metadata[b"flightstack.format"] == flight_log.FORMAT_VERSION.encode() == b"3"
+    compressed, plain = ((tmp_path / f / FLIGHT_FILE).stat().st_size for f in ("default", "none"))
+    assert compressed < plain / 3, (compressed, plain)
+
+
+def test_a_flipped_byte_in_a_compressed_batch_is_not_read_back(tmp_path):
+    rows = _write(tmp_path, 14, flush_rows=4)
+    good = (tmp_path / FLIGHT_FILE).read_bytes()
+    bodies = _body_offsets(good)               # schema, the empty first batch, then 4 + 4 + 4 + 2 rows
+    assert len(bodies) == 6
+    start, end = bodies[3]                     # the second batch of rows, compressed
+    assert end - start > 0
+    loaded = set()
+    for at in range(start, end):
+        bad = bytearray(good)
+        bad[at] ^= 0x10
+        (tmp_path / FLIGHT_FILE).write_bytes(bytes(bad))
+        try:
+            log = read_flight_log(tmp_path)
+        except FlightLogError:
+            continue
+        _assert_written_prefix(log, rows)
+        loaded.add(len(log))
+    assert loaded <= {4, 14} and 4 in loaded
+
+
+def _body_offsets(data: bytes) -> list[tuple[int, int]]:
+    """(start, end) in ``data`` of each message's body, schema first."""
+    source, out = pa.BufferReader(data), []
+    reader = pa.ipc.MessageReader.open_stream(source)
+    for message in reader:
+        end = source.tell()
+        out.append((end - message.body.size, end))
+    return out
+
+
+def _format2_log(folder: Path, rows: np.ndarray) -> None:
+    """A log as format 2 wrote it (every step column float64, uncompressed, with its CRCs)."""
+    folder.mkdir()
+    for name, fields, stream, batches in (
+            (FLIGHT_FILE, [(c, pa.float64()) for c in COLUMNS], "steps",
+             [pa.record_batch([pa.array(rows[:, j]) for j in range(len(COLUMNS))], names=COLUMNS)]),
+            (EVENTS_FILE, flight_log.EVENT_FIELDS, "events", [pa.RecordBatch.from_pylist(EVENTS)])):
+        schema = pa.schema(fields, metadata={b"flightstack.format": b"2", b"flightstack.stream": stream.encode(),
+                                             b"flightstack.run": json.dumps(RUN).encode()})
+        schema = schema.with_metadata({**schema.metadata, b"flightstack.crc32": flight_log._schema_crc(schema)})
+        sink = pa.BufferOutputStream()
+        with pa.ipc.new_stream(sink, schema) as w:
+            for batch in batches:
+                batch = pa.RecordBatch.from_arrays(batch.columns, schema=schema)
+                w.write_batch(batch, custom_metadata={b"flightstack.crc32": flight_log._batch_crc(batch)})
+        (folder / name).write_bytes(sink.getvalue().to_pybytes())
+
+
+def test_format_2_logs_still_read(tmp_path):
+    rows = _rows(10)
+    _format2_log(tmp_path / "v2", rows)
+    log = read_flight_log(tmp_path / "v2")
+    assert not log.truncated and log.run == RUN and log.events.to_pylist() == EVENTS
+    np.testing.assert_array_equal(np.column_stack([log.column(c) for c in COLUMNS]), rows)
+
+
+MB_PER_FLIGHT_HOUR_MAX = 460     # measured 437 hovering with 93 columns (format 2 wrote 1088); see README
+
+
+def test_a_hover_logs_under_the_size_bound_per_flight_hour(tmp_path):
+    """A real SITL flight (MuJoCo quad, EKF, every control step logged): bytes of flight.arrow per sim
+    hour, counted over the hover after take-off (the last whole batches, so no ground time)."""
+    from scenario import fly_to_hover, make_sim
+    with make_sim(seed=4, log_dir=tmp_path) as sim:
+        fly_to_hover(sim, settle_s=1.0)
+        size_at_hover = (tmp_path / FLIGHT_FILE).stat().st_size
+        rows_at_hover = len(read_flight_log(tmp_path))
+        sim.run_for(20.0)
+        size = (tmp_path / FLIGHT_FILE).stat().st_size
+        rows = len(read_flight_log(tmp_path))
+    assert rows - rows_at_hover >= 7600
+    mb_per_hour = (size - size_at_hover) / (rows - rows_at_hover) * 400 * 3600 / 1e6
+    print(f"\nhover: {mb_per_hour:.0f} MB per flight-hour, {len(sim.log_columns)} columns")
+    assert mb_per_hour <= MB_PER_FLIGHT_HOUR_MAX

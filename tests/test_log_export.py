@@ -32,9 +32,13 @@ def _steps_and_events(folder: Path):
 
 
 def _assert_same_columns(got: dict[str, np.ndarray], want) -> None:
+    """``got`` (as a reader parsed it, float64 from CSV) is the log's values once held in their own type
+    (a float32 column's shortest decimal reads back to the same float32)."""
     assert list(got) == want.column_names
     for name in want.column_names:
-        np.testing.assert_array_equal(got[name], want.column(name).to_numpy(), err_msg=name)   # NaN == NaN here
+        values = want.column(name).to_numpy()
+        np.testing.assert_array_equal(np.asarray(got[name]).astype(values.dtype), values,
+                                      err_msg=name)                                    # NaN == NaN here
 
 
 def test_csv_export_reads_back_equal_to_the_log(quad_log, tmp_path, capsys):

@@ -25,7 +25,8 @@ from flightstack.plots.write import figures
 from flown_logs import (HOME, QUAD_CORNERS_NEU_M, QUAD_TAKEOFF_M, fly_plane_mission, fly_quad_mission,
                         quad_mission)
 
-STEMS = ("track", "track_3d", "altitude", "attitude", "rates", "outputs", "estimator", "battery", "events")
+STEMS = ("track", "track_3d", "altitude", "attitude", "rates", "outputs", "estimator", "battery", "events",
+         "innovations")
 PLAN_TOLERANCE_M = 0.02             # lat/lon travel as degrees × 1e7: about 1 cm
 
 

@@ -32,6 +32,7 @@ from flightstack.copter.control.rate import RatePid
 from flightstack.copter.control.setpoints import (AttitudeSetpoint, PositionSetpoint, RateSetpoint,
                                                   TorqueThrustSetpoint, VelocitySetpoint)
 from flightstack.copter.control.velocity import VelocityPid
+from flightstack.copter.crash_check import CrashCheck
 from flightstack.copter.land_detector import LandDetector
 from flightstack.copter.modes import COPTER_MODES, CopterMode
 from flightstack.copter.navigation.auto import AutoTask
@@ -81,6 +82,8 @@ class Copter(PolicySpans, Autopilot):
         self._two_rotor: ReducedAttitude | None = None   # flying on one arm after a motor failure
         self._watching_motors = bool(params["FD_ACT_EN"])
         self.land_detector = LandDetector()
+        self.crash_check = CrashCheck()
+        self._position_reset_seen = estimator.position_reset_ned_m
         self.tasks = {
             CopterMode.STABILIZE: StabilizeTask(), CopterMode.ALT_HOLD: AltHoldTask(),
             CopterMode.LOITER: LoiterTask(), CopterMode.GUIDED: GuidedTask(),
@@ -165,7 +168,8 @@ class Copter(PolicySpans, Autopilot):
 
     def _context(self) -> TaskContext:
         return TaskContext(self.t_us, self.state, self.params, self.home_ned_m, self.pilot,
-                           self.land_detector.landed, self.hover.value, self.return_point_ned_m)
+                           self.land_detector.landed, self.hover.value, self.return_point_ned_m,
+                           self.estimator.position_valid)
 
     # ---------------------------------------------------------------- the control cycle
     def _control(self, sample: SensorSample, state: VehicleState, dt_s: float) -> ActuatorCommand:
@@ -219,9 +223,36 @@ class Copter(PolicySpans, Autopilot):
 
     def _detect_landed(self, state: VehicleState, dt_s: float) -> bool:
         return self.land_detector.update(state, self._thrust_demand() if self.armed else 0.0, self.hover.value,
-                                         self.armed, self.params["LAND_DET_TIME"], dt_s)
+                                         self.armed, self.params["LAND_DET_TIME"], dt_s,
+                                         horizontal_valid=self.estimator.position_valid)
+
+    def _check_crash(self, state: VehicleState, dt_s: float) -> None:
+        """FS_CRASH_CHECK, while the PID attitude loop holds a setpoint (not on two rotors, whose yaw spins)."""
+        q_sp = self._attitude_target()
+        if (not self.armed or self.land_detector.landed or self._two_rotor is not None or q_sp is None
+                or not self.params["FS_CRASH_CHECK"]):
+            self.crash_check.reset()
+            return
+        if self.crash_check.update(q_sp, state.quat, state.accel_ned_mps2, dt_s):
+            self.events.emit(self.t_us, Severity.CRITICAL, f"Crash: Disarming: attitude "
+                             f"{self.crash_check.error_deg:.0f}° from its setpoint, not moving")
+            self.disarm(force=True, reason="crash")
+            self.crash_check.reset()
+
+    def _follow_position_reset(self) -> None:
+        """Move the active task's estimate-taken targets by the estimator's position resets since the last cycle."""
+        reset = self.estimator.position_reset_ned_m
+        if reset == self._position_reset_seen:
+            return
+        delta = np.subtract(reset, self._position_reset_seen)
+        self._position_reset_seen = reset
+        shift = getattr(self.tasks[self.mode], "shift", None)
+        if shift is not None:
+            shift(delta)
 
     def _fly_task(self, state: VehicleState, dt_s: float) -> None:
+        self._check_crash(state, dt_s)
+        self._follow_position_reset()
         landed = self.land_detector.landed
         self.hover.update(self._thrust_demand(), state, self.armed and not landed, dt_s)
         self._task_sp = setpoint = self.tasks[self.mode].update(self._context(), dt_s)

@@ -42,6 +42,7 @@ from flightstack.estimation.delay_buffer import DelayBuffer
 from flightstack.estimation.eskf import (BA, BB, BG, G0, GB, N_STATES, POS, TH, VEL, WIND, ErrorStateEkf, dcm,
                                          rotvec_mul_quat, unit_rows_index)
 from flightstack.estimation.health import SENSORS, FusionStats, InsStatus, estimator_flags
+from flightstack.estimation.innovations import GPS_SLOT, RATIO_SLOT, SCALAR_SLOT, empty_innovations
 from flightstack.estimation.nav_math import (heading_innovation, heading_jacobian, isa_height_m, tilt_from_accel,
                                              true_airspeed_mps, wrap_pi, yaw_from_mag)
 from flightstack.estimation.output_predictor import OutputPredictor
@@ -166,6 +167,8 @@ class InertialNav:
         self._tas_mps = 0.0            # the newest true airspeed fused (for the yaw estimator's turn model)
         self._field_hd = (0.0, 0.0)    # averaged earth field, horizontal and down (gauss), from the alignment on
         self.stats = {name: FusionStats() for name in SENSORS}
+        self.position_reset_ned_m = (0.0, 0.0, 0.0)   # sum of every reset's position step (PX4's reset deltas)
+        self.innovations = empty_innovations()   # each stream's last innovation and test ratio (:mod:`.innovations`)
         self._last_t_us: int | None = None
         self._acc = ZERO_DELTA         # accumulated delta angle, delta velocity, dt
         self._t_h_us = 0               # fusion horizon: time of the filter state
@@ -383,7 +386,10 @@ class InertialNav:
         pht, pht_list, sd = ekf.scalar_innovation_sd(h, var)
         if sensor is not None:
             stats = self.stats[sensor]
-            if not stats.record(t_h, abs(innov) / (self._gates[sensor] * sd)):
+            ratio = abs(innov) / (self._gates[sensor] * sd)
+            self.innovations[SCALAR_SLOT[sensor]] = innov
+            self.innovations[RATIO_SLOT[sensor]] = ratio
+            if not stats.record(t_h, ratio):
                 if sensor == "baro" and stats.rejected_for_us(t_h) > self._retry_us:
                     self._reset_onto(sensor, [(innov, var)], t_h)
                 return
@@ -451,6 +457,7 @@ class InertialNav:
                  zd - (p[2] + gb[2] + v[2] * lag_s), vn - (v[0] + a[0] * lag_s),
                  ve - (v[1] + a[1] * lag_s), vd - (v[2] + a[2] * lag_s)]
         var = [var_h, var_h, var_v, self._gps_v_var, self._gps_v_var, self._gps_vd_var]
+        self.innovations[GPS_SLOT] = innov
         if self._gps_reset_pending:
             self._gps_reset_pending = False
             self._reset_onto("gps_vel", [(innov[i], var[i]) for i in (3, 4, 5)], t_h)
@@ -463,7 +470,8 @@ class InertialNav:
         for sensor, rows in GPS_GROUPS:
             stats = self.stats[sensor]
             gap = stats.since_fused_s(t_h) > AIDING_GAP_S
-            if stats.record(t_h, max(ratio[i] for i in rows)):
+            group_ratio = self.innovations[RATIO_SLOT[sensor]] = max(ratio[i] for i in rows)
+            if stats.record(t_h, group_ratio):
                 if gap and sensor == "gps_pos":
                     self._aiding_since_us = t_h
                 continue
@@ -507,7 +515,14 @@ class InertialNav:
             ekf.reset_state(BB, ((POS + 2, 1.0),), var)
         self.stats[sensor].last_fused_us = t_h
         self.stats[sensor].rejecting_since_us = None
+        self._apply_reset(d)
+
+    def _apply_reset(self, d: list[float]) -> None:
+        """Pass a reset (attitude, velocity, position deltas) to the output state at full gain, and add its
+        position step to :attr:`position_reset_ned_m` (targets captured from the estimate move with it)."""
         self._out.apply(d)
+        r = self.position_reset_ned_m
+        self.position_reset_ned_m = (r[0] + d[6], r[1] + d[7], r[2] + d[8])
 
     def _set_origin(self, g: GpsSample, t_h: int) -> None:
         """The first good fix defines the NED origin: the position is reset to it (at its time of
@@ -533,7 +548,7 @@ class InertialNav:
             ekf.reset_state(POS + i, (), white[i])
         # the baro offset was relative to the boot height; against the new datum it errs as the height
         ekf.reset_state(BB, ((POS + 2, 1.0),), self._baro_var)
-        self._out.apply(d)
+        self._apply_reset(d)
         for name in ("gps_pos", "gps_hgt", "gps_vel"):
             self.stats[name].last_fused_us = t_h
         self._aiding_since_us = t_h

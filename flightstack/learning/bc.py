@@ -128,7 +128,7 @@ class Flight:
 
 def flight_from_log(folder: str | Path) -> Flight:
     log = read_flight_log(folder)
-    cols = {n: log.table.column(n).to_numpy() for n in log.table.column_names}
+    cols = {n: log.column(n) for n in log.table.column_names}          # float64, as the loops compute
     return Flight(cols, dict(log.run.get("params", {})), str(folder), (log.run.get("policy") or {}).get("card"))
 
 

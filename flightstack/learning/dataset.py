@@ -156,10 +156,11 @@ def _union_columns(flights: list[FlightData]) -> list[str]:
 
 
 def _conform(table: pa.Table, columns: list[str], flight: int) -> pa.Table:
-    """``table`` with exactly ``columns`` (missing ones NaN) and the ``flight`` index."""
+    """``table`` with exactly ``columns`` (missing ones NaN; a log's float32 and integer columns widened to
+    float64, exactly) and the ``flight`` index."""
     n = table.num_rows
-    arrays = [table.column(c).combine_chunks() if c in table.column_names else pa.array(np.full(n, np.nan))
-              for c in columns]
+    arrays = [table.column(c).combine_chunks().cast(pa.float64()) if c in table.column_names
+              else pa.array(np.full(n, np.nan)) for c in columns]
     arrays.append(pa.array(np.full(n, flight, dtype=np.int32)))
     return pa.Table.from_arrays(arrays, names=[*columns, FLIGHT_COLUMN])
 

@@ -1,4 +1,5 @@
-"""``flightstack train CONFIG --out DIR [--resume] [--seed N] [--model FILE]``: train a policy as a TOML config says.
+"""``flightstack train CONFIG --out DIR [--resume] [--seed N | --seeds LIST] [--workers W | --ray ADDRESS]
+[--model FILE]``: train a policy as a TOML config says.
 
 A config (``models/train/*.toml``, read with :mod:`tomllib`) names its ``method``: ``"ppo"``
 (:func:`flightstack.learning.ppo.train_ppo`, reinforcement learning in the batched simulator),
@@ -14,6 +15,11 @@ Output in DIR: ``policy.pt`` (the policy file); for PPO and the seed-002 method 
 
 The same config and seed give the same policy, bit for bit, on one machine and torch build: training
 runs on one torch thread (``threads`` in the config changes that, and the guarantee with it).
+
+``--seeds 1-3`` trains once per seed, each into ``DIR/seed<N>``, as independent jobs of
+:func:`flightstack.runs.parallel.run_many`: one after another, on ``--workers`` processes, or as tasks on
+the Ray cluster at ``--ray`` (which also takes a single ``--seed``). On a cluster of several machines
+``DIR`` (and the config's files) must be on a file system they share.
 """
 
 from __future__ import annotations
@@ -21,7 +27,10 @@ from __future__ import annotations
 import argparse
 import sys
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
+
+from flightstack.runs.ray_cluster import RayUnavailable
 
 METHODS = ("ppo", "bc", "hwangbo", "plane_bc")
 _RELATIVE_PATHS = ("model_file",)
@@ -61,19 +70,48 @@ def train(config: dict, out_dir: Path, seed: int, resume: bool = False, progress
     return train_bc(config, out_dir, seed)
 
 
+@dataclass(frozen=True)
+class TrainJob:
+    """One training run, a job for :func:`train_job` (in this process, a worker or a Ray task)."""
+    config: dict
+    out_dir: Path
+    seed: int
+    resume: bool = False
+
+
+def train_job(job: TrainJob) -> Path:
+    """:func:`train` without progress bars (several at once would garble them)."""
+    return train(job.config, job.out_dir, job.seed, resume=job.resume, progress=False)
+
+
 def run_train(args: argparse.Namespace) -> int:
+    if args.seeds is not None and args.seed is not None:
+        print("flightstack train: give --seed or --seeds, not both", file=sys.stderr)
+        return 2
     try:
         config = load_config(Path(args.config))
     except ValueError as exc:
         print(f"flightstack train: {exc}", file=sys.stderr)
         return 2
-    seed = args.seed if args.seed is not None else int(config.get("seed", 0))
     if args.model is not None:                    # the identified vehicle instead of the config's [model]
-        config["model_file"] = str(args.model)
+        config["model_file"] = str(Path(args.model).resolve())
+    out = Path(args.out)
     try:
-        path = train(config, Path(args.out), seed, resume=args.resume)
+        if args.seeds is None and args.ray is None:
+            seed = args.seed if args.seed is not None else int(config.get("seed", 0))
+            paths = [train(config, out, seed, resume=args.resume)]
+        else:
+            from flightstack.runs.parallel import run_many
+            seeds = args.seeds or [args.seed if args.seed is not None else int(config.get("seed", 0))]
+            jobs = [TrainJob(config, (out / f"seed{s}" if args.seeds else out).resolve(), s, args.resume)
+                    for s in seeds]
+            paths = run_many(train_job, jobs, args.workers, args.ray)
     except (ValueError, FileNotFoundError, TypeError) as exc:   # bad config values, nothing to resume
         print(f"flightstack train: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {path}")
+    except RayUnavailable as exc:
+        print(f"flightstack train: {exc}", file=sys.stderr)
+        return 1
+    for path in paths:
+        print(f"wrote {path}")
     return 0

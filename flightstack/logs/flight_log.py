@@ -1,19 +1,22 @@
 """The flight log: every control step and every event of a run, as Arrow IPC streams in a folder.
 
-A log folder holds ``flight.arrow`` (one float64 row per control step, columns named by the caller) and
-``events.arrow`` (``t_us`` int64, ``severity`` int8 in MAV_SEVERITY numbering, ``text`` string). Both
-carry the run's metadata (seed, parameters, vehicle, ...) as JSON in their schema metadata. The format is
-described in ``flightstack/logs/README.md``; any Arrow reader (pyarrow, polars, DuckDB) opens it.
+A log folder holds ``flight.arrow`` (one row per control step, columns named by the caller, each stored
+as float64, float32 or a small integer by the rule in :mod:`flightstack.logs.column_types`, its buffers
+LZ4-compressed by Arrow IPC's own buffer compression) and ``events.arrow`` (``t_us`` int64, ``severity``
+int8 in MAV_SEVERITY numbering, ``text`` string). Both carry the run's metadata (seed, parameters,
+vehicle, ...) as JSON in their schema metadata. The format is described in ``flightstack/logs/README.md``;
+any Arrow reader (pyarrow, polars, DuckDB) opens it.
 
-The writer keeps one second of rows in a preallocated block and writes it as one record batch, flushed
-to the OS at once, so a ``kill -9`` loses at most ``flush_rows`` rows and no events (power loss is not
-covered: nothing is fsynced). The reader loads every complete batch of a cut or killed file and flags it
-``truncated``.
+The writer keeps one second of rows in a preallocated block and writes it as one record batch, compressed
+and flushed to the OS at once, so a ``kill -9`` loses at most ``flush_rows`` rows and no events (power
+loss is not covered: nothing is fsynced). The reader loads every complete batch of a cut or killed file
+and flags it ``truncated``.
 
 Arrow IPC has no checksums, so a flipped byte in a value would read back as another value. Each record
-batch therefore carries a CRC-32 of its values in its message's custom metadata, and the schema one of its
-column names, types and metadata (other Arrow readers ignore both); the reader stops at the first batch
-that fails its CRC, as at a cut, and refuses a schema that fails its own.
+batch therefore carries a CRC-32 of its values (as stored, before compression) in its message's custom
+metadata, and the schema one of its column names, types and metadata (other Arrow readers ignore both);
+the reader stops at the first batch that fails its CRC or its decompression, as at a cut, and refuses a
+schema that fails its own.
 """
 
 from __future__ import annotations
@@ -30,7 +33,11 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-FORMAT_VERSION = "2"                    # 2: CRC-32 on the schema and on every record batch
+from flightstack.logs.column_types import STEP_TYPES, step_column_type
+
+FORMAT_VERSION = "3"                    # 3: typed step columns, compressed; 2: float64, uncompressed, with CRCs
+READ_VERSIONS = ("2", "3")              # what read_flight_log opens
+STEP_COMPRESSION = "lz4"                # Arrow IPC buffer codec of flight.arrow (LZ4_FRAME; README: why)
 FLIGHT_FILE = "flight.arrow"
 EVENTS_FILE = "events.arrow"
 
@@ -94,7 +101,7 @@ def _stream_schema(fields: list[tuple[str, pa.DataType]], stream: str, run_metad
     return schema.with_metadata({**schema.metadata, KEY_CRC: _schema_crc(schema)})
 
 
-def _open_stream(path: Path, schema: pa.Schema, batch_bytes: int
+def _open_stream(path: Path, schema: pa.Schema, batch_bytes: int, compression: str | pa.Codec | None = None
                  ) -> tuple[pa.NativeFile, pa.ipc.RecordBatchStreamWriter]:
     """A file sink and a stream writer whose schema is already on disk; flush the sink after each batch.
 
@@ -105,7 +112,9 @@ def _open_stream(path: Path, schema: pa.Schema, batch_bytes: int
     """
     raw = pa.OSFile(str(path), "wb")
     sink = pa.BufferedOutputStream(raw, batch_bytes + 65536)
-    writer = pa.ipc.new_stream(sink, schema)
+    # one thread: handing a second's buffers to Arrow's pool cost more than compressing them (3x for LZ4)
+    options = pa.ipc.IpcWriteOptions(compression=compression, use_threads=False)
+    writer = pa.ipc.new_stream(sink, schema, options=options)
     _write_batch(writer, pa.RecordBatch.from_pylist([], schema=schema))
     sink.flush()
     return sink, writer
@@ -120,16 +129,47 @@ def _close_open_writers() -> None:
         log_writer.close()
 
 
+class _TypeGroup:
+    """The step columns stored as one Arrow type: their positions in the row and a column-major block that
+    the writer's record batch views (column ``k`` of the group is the contiguous slice ``block[k]``)."""
+
+    def __init__(self, arrow_type: pa.DataType, positions: list[int], rows: int):
+        self.type = arrow_type
+        self.positions = np.array(positions)
+        self.block = np.zeros((len(positions), rows), dtype=arrow_type.to_pandas_dtype())
+        self.exact = pa.types.is_integer(arrow_type)       # values must be integers in range, checked
+        self.limit = np.iinfo(self.block.dtype).max if self.exact else 0
+
+    def views(self) -> list[pa.Array]:
+        buffer, rows = pa.py_buffer(self.block), self.block.shape[1]
+        return [pa.Array.from_buffers(self.type, rows, [None, buffer], offset=k * rows)
+                for k in range(len(self.positions))]
+
+    def fill(self, rows: np.ndarray, n: int, names: list[str]) -> None:
+        """Store the first ``n`` float64 ``rows`` of this group's columns, rounded to its type."""
+        values = rows[:n, self.positions].T
+        if self.exact:
+            bad = ~(np.abs(values) <= self.limit) | (values != np.trunc(values))    # NaN is bad too
+            if bad.any():
+                wrong = sorted({names[self.positions[k]] for k in np.flatnonzero(bad.any(axis=1))})
+                raise ValueError(f"flight log columns {wrong} are stored as {self.type} but hold a "
+                                 f"non-integer, NaN or out-of-range value")
+        self.block[:, :n] = values
+
+
 class FlightLogWriter:
     """Writes one run's log folder. Single-threaded; use as a context manager or call :meth:`close`.
 
-    ``columns`` names the float64 step columns (fixed for the run); ``flush_rows`` rows (one second of
-    steps) are written per record batch. Existing log files in ``folder`` are overwritten. Writers still
-    open at interpreter exit are closed then.
+    ``columns`` names the step columns (fixed for the run); :meth:`append` takes each row as float64 and
+    the file stores column ``c`` as ``column_types[c]`` (default: :func:`step_column_type` of its name).
+    ``flush_rows`` rows (one second of steps) are written per record batch, its buffers compressed with
+    ``compression`` (an Arrow IPC codec: ``"lz4"``, ``"zstd"``, a ``pa.Codec``, or None). Existing log
+    files in ``folder`` are overwritten. Writers still open at interpreter exit are closed then.
     """
 
     def __init__(self, folder: str | os.PathLike, columns: list[str], run_metadata: dict,
-                 flush_rows: int = 400):
+                 flush_rows: int = 400, compression: str | pa.Codec | None = STEP_COMPRESSION,
+                 column_types: dict[str, pa.DataType] | None = None):
         columns = list(columns)
         if not columns:
             raise ValueError("a flight log needs at least one column")
@@ -140,6 +180,9 @@ class FlightLogWriter:
             raise ValueError("flight log column names must be non-empty strings")
         if flush_rows < 1:
             raise ValueError("flush_rows must be at least 1")
+        types = [(column_types or {}).get(c) or step_column_type(c) for c in columns]
+        if any(t not in STEP_TYPES for t in types):
+            raise ValueError(f"flight log column types must be among {[str(t) for t in STEP_TYPES]}")
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.columns = columns
@@ -148,19 +191,24 @@ class FlightLogWriter:
         self._n = 0
         self._closed = False
 
-        step_schema = _stream_schema([(c, pa.float64()) for c in columns], "steps", run_metadata)
+        step_schema = _stream_schema(list(zip(columns, types)), "steps", run_metadata)
         event_schema = _stream_schema(EVENT_FIELDS, "events", run_metadata)
-        # Column-major block: column j is the contiguous slice block[j]. The batch below views it
-        # without copying and is written again after every refill: the writer copies the bytes to the
-        # OS synchronously, so overwriting the block afterwards cannot change what was written.
-        self._block = np.zeros((self._ncols, self.flush_rows))
-        block_buffer, n = pa.py_buffer(self._block), self.flush_rows
-        columns_view = [pa.Array.from_buffers(pa.float64(), n, [None, block_buffer], offset=j * n)
-                        for j in range(self._ncols)]
-        self._batch = pa.RecordBatch.from_arrays(columns_view, schema=step_schema)
+        # Rows are copied whole into a row-major float64 block (one memcpy a step); a full block is
+        # rounded into one column-major block per type, which the batch below views without copying.
+        # The batch is written again after every refill: the writer compresses and copies the bytes to
+        # the OS synchronously, so overwriting the blocks afterwards cannot change what was written.
+        self._rows = np.zeros((self.flush_rows, self._ncols))
+        self._groups = [_TypeGroup(t, [j for j in range(self._ncols) if types[j] == t], self.flush_rows)
+                        for t in STEP_TYPES if t in types]
+        views: list[pa.Array | None] = [None] * self._ncols
+        self._values: list[np.ndarray | None] = [None] * self._ncols     # column j's typed values
+        for group in self._groups:
+            for k, (j, view) in enumerate(zip(group.positions, group.views())):
+                views[j], self._values[j] = view, group.block[k]
+        self._batch = pa.RecordBatch.from_arrays(views, schema=step_schema)
         self._event_schema = event_schema
-        self._flight_sink, self._flight = _open_stream(self.folder / FLIGHT_FILE, step_schema,
-                                                       self._block.nbytes)
+        self._flight_sink, self._flight = _open_stream(
+            self.folder / FLIGHT_FILE, step_schema, sum(g.block.nbytes for g in self._groups), compression)
         try:
             self._events_sink, self._events = _open_stream(self.folder / EVENTS_FILE, event_schema, 0)
         except BaseException:
@@ -175,12 +223,23 @@ class FlightLogWriter:
             raise ValueError(f"flight log row has {len(row)} values, expected {self._ncols}")
         if self._closed:
             raise ValueError("flight log is closed")
-        self._block[:, self._n] = row
+        self._rows[self._n] = row
         self._n += 1
         if self._n == self.flush_rows:
-            _write_batch(self._flight, self._batch)
-            self._flight_sink.flush()
             self._n = 0
+            self._write_rows(self._batch)
+            self._flight_sink.flush()
+
+    def _write_rows(self, batch: pa.RecordBatch) -> None:
+        """Round the block's first ``batch.num_rows`` rows into the typed blocks and write ``batch`` with
+        its CRC (as :func:`_batch_crc` computes it, from the typed blocks)."""
+        n = batch.num_rows
+        for group in self._groups:
+            group.fill(self._rows, n, self.columns)
+        crc = 0
+        for values in self._values:
+            crc = zlib.crc32(values[:n], crc)
+        self._flight.write_batch(batch, custom_metadata={KEY_CRC: str(crc).encode()})
 
     def event(self, t_us: int, severity: int, text: str) -> None:
         """Record an event (arming, mode change, failsafe ...); written to disk immediately."""
@@ -201,7 +260,7 @@ class FlightLogWriter:
         _open_writers.discard(self)
         try:
             if self._n:
-                _write_batch(self._flight, self._batch.slice(0, self._n))
+                self._write_rows(self._batch.slice(0, self._n))
             self._flight.close()
             self._events.close()
         finally:
@@ -227,10 +286,10 @@ class FlightLog:
     unread_bytes: int
 
     def column(self, name: str) -> np.ndarray:
-        """One step column as a float64 array."""
+        """One step column as a float64 array (float32 and integer columns widen exactly)."""
         if name not in self.table.column_names:
             raise KeyError(f"no flight log column {name!r}")
-        return self.table.column(name).to_numpy()
+        return self.table.column(name).to_numpy().astype(np.float64, copy=False)
 
     def __len__(self) -> int:
         return self.table.num_rows
@@ -289,15 +348,18 @@ def _check_schema(path: Path, schema: pa.Schema, stream: str) -> dict:
     if meta.get(KEY_STREAM) != stream.encode():
         raise FlightLogError(f"{path}: not a flightstack {stream} log (schema metadata lacks "
                              f"{KEY_STREAM.decode()}={stream})")
-    if meta.get(KEY_FORMAT) != FORMAT_VERSION.encode():
-        raise FlightLogError(f"{path}: unsupported flight log format {meta.get(KEY_FORMAT)!r}, "
-                             f"this reader reads {FORMAT_VERSION}")
+    version = meta.get(KEY_FORMAT)
+    if version not in [v.encode() for v in READ_VERSIONS]:
+        raise FlightLogError(f"{path}: unsupported flight log format {version!r}, "
+                             f"this reader reads {', '.join(READ_VERSIONS)}")
     if meta.get(KEY_CRC) != _schema_crc(schema):
         raise FlightLogError(f"{path}: schema or run metadata damaged (CRC-32 mismatch)")
     if stream == "steps":
-        wrong = [n for n, f in zip(names, schema) if f.type != pa.float64()]
+        allowed = (pa.float64(),) if version == b"2" else STEP_TYPES
+        wrong = [n for n, f in zip(names, schema) if f.type not in allowed]
         if wrong:
-            raise FlightLogError(f"{path}: step columns not float64: {wrong}")
+            raise FlightLogError(f"{path}: step columns of format {version.decode()} not "
+                                 f"{' or '.join(map(str, allowed))}: {wrong}")
     elif list(zip(names, schema.types)) != EVENT_FIELDS:
         raise FlightLogError(f"{path}: event schema is {names}, expected t_us, severity, text")
     try:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 os.environ.setdefault("MAVLINK20", "1")          # fence and rally need MAVLink 2's mission_type field
 from pymavlink import mavutil  # noqa: E402
@@ -45,16 +45,23 @@ class Refused(MissionClientError):
 def connect(url: str, timeout_s: float = 10.0, source_system: int = 255,
             source_component: int = mavutil.mavlink.MAV_COMP_ID_MISSIONPLANNER):
     """A pymavlink connection to the first autopilot heard on ``url`` (``udpin:``/``udpout:``/``tcp:``…),
-    its target set to that autopilot; a GCS HEARTBEAT goes out each second meanwhile, so that a vehicle
-    listening (``udpin`` on its side) learns where to send. Raises :class:`NoVehicle` after ``timeout_s``."""
+    its target set to that autopilot (see :func:`await_vehicle`). Raises :class:`NoVehicle` after ``timeout_s``."""
     try:
         conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
                                           dialect="ardupilotmega", autoreconnect=False)
     except (OSError, ValueError) as exc:
         raise MissionClientError(f"cannot open {url}: {exc}") from None
+    return await_vehicle(conn, timeout_s, where=url)
+
+
+def await_vehicle(conn, timeout_s: float = 10.0, alive: Callable[[], bool] = lambda: True, where: str = ""):
+    """``conn`` once an autopilot's HEARTBEAT came in, its target set to that autopilot; a GCS HEARTBEAT goes
+    out each second meanwhile, so that a vehicle listening (``udpin`` on its side) learns where to send.
+    Closes ``conn`` and raises :class:`NoVehicle` after ``timeout_s``, or as soon as ``alive()`` is false
+    (e.g. the simulator process ended); ``where`` names the link in the message (default its address)."""
     end = time.monotonic() + timeout_s
     beat = 0.0
-    while time.monotonic() < end:
+    while time.monotonic() < end and alive():
         if time.monotonic() - beat >= HEARTBEAT_PERIOD_S:
             send_heartbeat(conn)
             beat = time.monotonic()
@@ -64,7 +71,7 @@ def connect(url: str, timeout_s: float = 10.0, source_system: int = 255,
             conn.target_system, conn.target_component = msg.get_srcSystem(), msg.get_srcComponent()
             return conn
     conn.close()
-    raise NoVehicle(f"no vehicle heartbeat on {url} within {timeout_s:g} s")
+    raise NoVehicle(f"no vehicle heartbeat on {where or conn.address} within {timeout_s:g} s")
 
 
 def send_heartbeat(conn) -> None:

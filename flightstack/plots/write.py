@@ -14,6 +14,7 @@ from flightstack.plots.attitude import attitude_figure, rates_figure
 from flightstack.plots.battery import battery_figure
 from flightstack.plots.estimator import estimator_figure
 from flightstack.plots.flight_data import FlightData
+from flightstack.plots.innovations import has_innovations, innovations_figure
 from flightstack.plots.outputs import outputs_figure
 from flightstack.plots.plan import Plan
 from flightstack.plots.timeline import events_figure
@@ -23,12 +24,15 @@ DPI = 110
 
 
 def figures(data: FlightData, plan: Plan | None) -> dict[str, Callable[[], Figure]]:
-    """The figures by file stem, each drawn when called."""
-    return {"track": lambda: track_figure(data, plan), "track_3d": lambda: track_3d_figure(data, plan),
-            "altitude": lambda: altitude_figure(data), "attitude": lambda: attitude_figure(data),
-            "rates": lambda: rates_figure(data), "outputs": lambda: outputs_figure(data),
-            "estimator": lambda: estimator_figure(data), "battery": lambda: battery_figure(data),
-            "events": lambda: events_figure(data)}
+    """The figures by file stem, each drawn when called (innovations: when the log has them)."""
+    drawn = {"track": lambda: track_figure(data, plan), "track_3d": lambda: track_3d_figure(data, plan),
+             "altitude": lambda: altitude_figure(data), "attitude": lambda: attitude_figure(data),
+             "rates": lambda: rates_figure(data), "outputs": lambda: outputs_figure(data),
+             "estimator": lambda: estimator_figure(data), "battery": lambda: battery_figure(data),
+             "events": lambda: events_figure(data)}
+    if has_innovations(data):
+        drawn["innovations"] = lambda: innovations_figure(data)
+    return drawn
 
 
 def save_png(fig: Figure, path: str | os.PathLike) -> Path:

@@ -113,3 +113,12 @@ class GuidedTask:
             self._hold = hold_here(ctx.state)
         return self._hold
 
+    def shift(self, delta_ned_m: np.ndarray) -> None:
+        """The estimate was reset by ``delta_ned_m``: the hold and the leg being flown move with it, so the
+        vehicle does not fly the step (ArduCopter's position controller does the same on an EKF reset)."""
+        if self._hold is not None:
+            self._hold.pos_ned_m = self._hold.pos_ned_m + delta_ned_m
+        if self._line is not None:
+            self._line.start = self._line.start + delta_ned_m
+            self._line.goal = self._line.goal + delta_ned_m
+

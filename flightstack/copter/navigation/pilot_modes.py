@@ -81,6 +81,10 @@ class AltHoldTask:
         self._yaw.reset(ctx)
         self._down_m = ctx.state.pos_ned_m[2]
 
+    def shift(self, delta_ned_m: np.ndarray) -> None:
+        """The estimate was reset by ``delta_ned_m``: the held height, taken from it, moves with it."""
+        self._down_m += float(delta_ned_m[2])
+
     def _vertical(self, ctx: TaskContext, sticks: PilotInput, dt_s: float) -> tuple[float, float]:
         p = ctx.params
         climb = climb_rate_mps(sticks.throttle, p["PILOT_SPEED_UP"], p["PILOT_SPEED_DN"])
@@ -113,6 +117,10 @@ class LoiterTask(AltHoldTask):
     def activate(self, ctx: TaskContext) -> None:
         super().activate(ctx)
         self._xy = ctx.state.pos_ned_m[:2].copy()
+
+    def shift(self, delta_ned_m: np.ndarray) -> None:
+        super().shift(delta_ned_m)
+        self._xy += delta_ned_m[:2]
 
     def update(self, ctx: TaskContext, dt_s: float) -> PositionSetpoint:
         sticks = _sticks(ctx, manual_throttle=False)

@@ -3,7 +3,9 @@
 Each mode owns one task (PX4's FlightTasks idea). A task returns either a
 :class:`~flightstack.copter.control.setpoints.PositionSetpoint` (entering the cascade at the position loop;
 NaN axes fall through to velocity or acceleration feed-forward) or an
-:class:`~flightstack.copter.control.setpoints.AttitudeSetpoint` (entering at the attitude loop).
+:class:`~flightstack.copter.control.setpoints.AttitudeSetpoint` (entering at the attitude loop). A task
+that holds a target taken from the estimate also has ``shift(delta_ned_m)``, called when the estimator
+resets its position by that step, so that the target stays where the vehicle physically is.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ class TaskContext:
     landed: bool
     hover_thrust: float
     return_point: Callable[[], np.ndarray] | None = None   # where RTL goes (home or a rally point)
+    position_valid: bool = True     # the estimate's horizontal position and velocity are aided (GPS)
 
 
 class FlightTask(Protocol):
