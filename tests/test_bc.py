@@ -3,6 +3,7 @@ are the runtime's, a small fit learns, and the shipped position..rate policy fli
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -123,8 +124,8 @@ def test_shipped_policy_flies_guided_hover_from_takeoff(policy_flight):
 
 def test_a_policy_flown_log_is_relabelled_from_the_policys_own_inputs(policy_flight):
     """DAgger's input: where the policy flew (no PID setpoints below the position loop were computed),
-    the position setpoint reconstructed from the log rebuilds the policy's own logged observations,
-    and every step it flew gets the PID's label."""
+    the position setpoint reconstructed from the log, moved by the logged setpoint trim, rebuilds the
+    policy's own logged observations, and every step it flew gets the PID's label."""
     flight = flight_from_log(policy_flight["log"])
     flown = flight.column("controller") == 1
     states, inputs = vehicle_states(flight), span_inputs(flight, "position")
@@ -132,7 +133,10 @@ def test_a_policy_flown_log_is_relabelled_from_the_policys_own_inputs(policy_fli
     called = np.flatnonzero(flown & (flight.column("nn_called") == 1))
     logged = np.column_stack([flight.column(f"nn_obs_{k}") for k in range(builder.size(4))])
     assert len(called) > 1000 and all(inputs[i] is not None for i in called)
-    ours = np.array([builder.build(states[i], inputs[i], logged[i, -4:]) for i in called])
+    trim = np.column_stack([flight.column(f"nn_trim_{a}_m") for a in "ned"])
+    assert np.abs(trim[called]).max() > 1e-4                     # the trim was at work
+    ours = np.array([builder.build(states[i], replace(inputs[i], pos_ned_m=inputs[i].pos_ned_m + trim[i]),
+                                   logged[i, -4:]) for i in called])
     assert np.abs(ours - logged[called]).max() < 1e-12
     labels = relabel(flight, span_from_name("position..rate"))
     assert np.isfinite(labels[flown]).all()

@@ -156,6 +156,13 @@ class PolicySpans:
         return {"position": self._task_sp, "velocity": self._vel_sp, "attitude": self._att_sp,
                 "rate": self._rate_sp}[self.nn.span.first]
 
+    def _flown_input(self, state: VehicleState):
+        """The span's input while the policy flies: a position setpoint moved by the trim."""
+        sp, nn = self._span_input(), self.nn
+        if nn.trim is None:
+            return sp
+        return nn.trim.update(sp, state, self.params["NN_POS_I"], self.params["NN_POS_IMAX"], 1.0 / nn.policy.rate_hz)
+
     def _shadow(self, state: VehicleState) -> None:
         """Feed the policy the setpoint the PID cascade gives its first slot; its action is only logged."""
         nn = self.nn
@@ -214,7 +221,7 @@ class PolicySpans:
             self._rate_sp = self.loops["attitude"].update(self._att_sp, state, dt_s)
         if why is None and nn.due(self.t_us):
             try:
-                action = nn.run(self.t_us, state, self._span_input(), self._nn_prev)
+                action = nn.run(self.t_us, state, self._flown_input(state), self._nn_prev)
             except Exception as exc:     # noqa: BLE001 — any failure of the policy is a fallback
                 nn.action[:] = np.nan
                 why = f"policy raised {type(exc).__name__}: {exc}"

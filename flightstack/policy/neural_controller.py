@@ -5,7 +5,9 @@ side of it. It runs the policy at the card's ``rate_hz`` on the control loop's c
 of sim time has passed since its last call) and holds the action in between. The same object serves
 both roles: in *shadow* (loaded, PID flying) it is fed the very setpoint the PID cascade gives the
 policy's first slot and the PID's command as previous action, and its action is only logged; *flying*,
-its held action is applied. Inference is timed with ``time.perf_counter`` (wall time).
+its held action is applied. Inference is timed with ``time.perf_counter`` (wall time). A policy whose
+span starts at the position slot gets the setpoint trim (:mod:`~flightstack.copter.control.position_trim`)
+kept here, restarted on engagement; the vehicle applies it while the policy flies.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from flightstack.copter.control.position_trim import PositionTrim
 from flightstack.policy.policy import Policy
 from flightstack.policy.safety_monitor import InferenceTimer
 from flightstack.vehicle_state import VehicleState
@@ -33,6 +36,7 @@ class NeuralController:
         self.action = np.full(policy.action_size, np.nan)   # last output of the policy (held)
         self.inference_s = 0.0
         self.ran_at_us: int | None = None                   # control step of the last call
+        self.trim = PositionTrim() if self.span.first == "position" else None
 
     def reset(self) -> None:
         """Start watching a new flight: clear the policy's internal state and the schedule."""
@@ -55,5 +59,8 @@ class NeuralController:
         return self.action
 
     def schedule_now(self) -> None:
-        """Make the next step a policy step (on engagement, so that it starts from a fresh action)."""
+        """Make the next step a policy step (on engagement, so that it starts from a fresh action), the trim
+        at zero."""
         self.ran_at_us = None
+        if self.trim is not None:
+            self.trim.reset()

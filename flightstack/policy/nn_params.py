@@ -29,6 +29,10 @@ NN_PARAMS = [
     P("NN_IN_MODES", DEFAULT_NN_MODES, 0, (1 << 10) - 1, "",
       "bitmask of flight modes a policy may fly in, bit n = mode number n (STABILIZE 0, ALT_HOLD 2, AUTO 3, "
       "GUIDED 4, LOITER 5, RTL 6, LAND 9); default 48 = GUIDED + LOITER", integer=True),
+    P("NN_POS_I", 0.5, 0.0, 5.0, "1/s",
+      "position spans: gain of the setpoint trim, the integrator that takes out a policy's steady position "
+      "error (flightstack.copter.control.position_trim); 0 off"),
+    P("NN_POS_IMAX", 0.3, 0.0, 2.0, "m", "position spans: largest setpoint trim, per axis"),
     P("NN_TIME_BUDGET", 0.5, 0.01, 1.0, "",
       "safety monitor: inference wall time allowed, as a fraction of the policy's period"),
 ]
