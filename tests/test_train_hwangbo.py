@@ -101,3 +101,17 @@ def test_resume_continues_to_the_uninterrupted_weights(tmp_path):
     assert [line.split(",")[0] for line in curve[1:]] == ["0", "1", "2"]
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         train(_small(config), tmp_path / "empty", seed=3, resume=True, progress=False)
+
+
+def test_shipped_seed002_policy_flies_the_full_sitl_on_the_estimate():
+    """``models/policies/position_mixer_hwangbo.pt`` (the seed-002 method, seed 0) from take-off: a 10 m
+    GUIDED hover on the estimate and, flown on truth, within the issue's 0.01 m (its card: 0.031 m and
+    0.0066 m on the full suite)."""
+    from sitl.eval_scenarios import ControllerSpec, hover
+    spec = ControllerSpec("policy", "models/policies/position_mixer_hwangbo.pt")
+    on_estimate = hover(spec, seed=1, hold_s=5.0, settle_s=3.0)
+    on_truth = hover(spec, seed=1, hold_s=5.0, settle_s=3.0, state_source="truth")
+    assert on_estimate["flew"] and on_truth["flew"]
+    assert on_estimate["rms_est_m"] < 0.06 and on_truth["rms_truth_m"] < 0.01
+    card = load_policy("models/policies/position_mixer_hwangbo.pt").card
+    assert card["provenance"]["method"] == "hwangbo" and card["span"] == ["position", "mixer"]

@@ -193,18 +193,22 @@ class HoverEnv:
         self.quad.reset(env_ids, pos, vel, quat_from_euler(roll, pitch, yaw), omega)
 
     # ------------------------------------------------------------------ observation
-    def _build(self, state: dict[str, torch.Tensor]) -> torch.Tensor:
-        return position_v1(state["pos_ned_m"], state["vel_ned_mps"], state["quat"], state["rate_frd_radps"],
-                           self.sp_pos_ned_m, self.sp_yaw_rad, self.sp_vel_ff_ned_mps, self.prev_action)
+    def _build(self, state: dict[str, torch.Tensor], rows: torch.Tensor | None = None) -> torch.Tensor:
+        task = (self.sp_pos_ned_m, self.sp_yaw_rad, self.sp_vel_ff_ned_mps, self.prev_action)
+        if rows is not None:
+            state = {k: v[rows] for k, v in state.items()}
+            task = tuple(v[rows] for v in task)
+        return position_v1(state["pos_ned_m"], state["vel_ned_mps"], state["quat"], state["rate_frd_radps"], *task)
 
     def truth(self) -> dict[str, torch.Tensor]:
         q = self.quad
         return {"pos_ned_m": q.pos_ned_m, "vel_ned_mps": q.vel_ned_mps, "quat": q.quat,
                 "rate_frd_radps": q.rate_frd_radps}
 
-    def observe(self) -> dict[str, torch.Tensor]:
-        """Fresh observation tensors (the policy's from the estimate, the critic's from truth)."""
-        return {"policy": self._build(self.quad.estimate()), "critic": self._build(self.truth())}
+    def observe(self, rows: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Fresh observation tensors (the policy's from the estimate, the critic's from truth), of every
+        vehicle or of ``rows``."""
+        return {"policy": self._build(self.quad.estimate(), rows), "critic": self._build(self.truth(), rows)}
 
     def policy_card(self, name: str, obs_mean: list[float], obs_std: list[float], hidden: list[int],
                     activation: str, provenance: dict) -> dict:
@@ -256,8 +260,8 @@ class HoverEnv:
             info["episode_return"] = self.episode_return[ended].clone()
             info["episode_length"] = self.episode_length_buf[ended].clone()
             self.reset_envs(ended)
-            fresh = self.observe()
+            fresh = self.observe(ended)                    # the new episodes' first observations
             for k in obs:
-                obs[k][ended] = fresh[k][ended]
+                obs[k][ended] = fresh[k]
         self.obs = obs
         return obs, reward, terminated, truncated, info
