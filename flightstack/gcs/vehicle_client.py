@@ -15,13 +15,14 @@ import os
 import time
 from collections.abc import Callable, Sequence
 
+import numpy as np
 from pymavlink import mavutil
 
+from flightstack.frames import geodetic_to_ned, ned_to_geodetic
 from flightstack.mavlink import mission_client
 from flightstack.navigation.mission import MissionItem, MissionType
 from flightstack.navigation.plan_files import read_mission_file
 
-EARTH_RADIUS_M = 6378137.0
 MAV = mavutil.mavlink
 
 
@@ -30,16 +31,16 @@ class FlightFailed(AssertionError):
 
 
 def ne_to_latlon(home_deg: tuple[float, float], north_m: float, east_m: float) -> tuple[float, float]:
-    """Latitude and longitude, degrees, ``north_m``/``east_m`` from ``home_deg`` (flat earth, fine for a few km)."""
-    lat, lon = home_deg
-    return (lat + math.degrees(north_m / EARTH_RADIUS_M),
-            lon + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(lat)))))
+    """Latitude and longitude, degrees, ``north_m``/``east_m`` from ``home_deg``: the autopilot's own
+    local-tangent-plane conversion (:func:`flightstack.frames.ned_to_geodetic`, at sea level)."""
+    lat, lon, _ = ned_to_geodetic(np.array([north_m, east_m, 0.0]), (*home_deg, 0.0))
+    return lat, lon
 
 
 def latlon_to_ne(home_deg: tuple[float, float], lat_deg: float, lon_deg: float) -> tuple[float, float]:
-    lat0, lon0 = home_deg
-    return (math.radians(lat_deg - lat0) * EARTH_RADIUS_M,
-            math.radians(lon_deg - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0)))
+    """North and east metres of a point from ``home_deg`` (:func:`flightstack.frames.geodetic_to_ned`)."""
+    north, east, _ = geodetic_to_ned(lat_deg, lon_deg, 0.0, (*home_deg, 0.0))
+    return float(north), float(east)
 
 
 class Vehicle:
