@@ -87,7 +87,7 @@ class SitlVehicle(Vehicle):
         self.pid = self.proc.pid
         self.mavsdk_url: str | None = None
         try:
-            super().__init__(link, timeout_s, connect_timeout_s, alive=lambda: self.proc.poll() is None)
+            super().__init__(link, timeout_s, connect_timeout_s, alive=self.running)
             self.run_dir = self._find_run_dir()
             if mavsdk:
                 self.mavsdk_url = f"udpout://127.0.0.1:{self._udpin_port()}"

@@ -41,10 +41,11 @@ ground truth (asymmetric, as the PPO here), and thousands of vehicles fly in one
 one quadrotor in real time. The thesis (seed 002) never converged; ``bench/bench_training.py --compare``
 measures this one against PPO.
 
-Determinism: the seed and the config's thread count make the same weights (checked for one and two threads;
-``max_wall_s``, a wall-clock stop for comparisons, gives up that guarantee). A checkpoint ends every ``reseed_interval`` chunk (actor, critic, the
-value optimiser, the exploration generator, torch's RNG state, the curve); since each chunk starts the
-simulator afresh from its seed, ``resume=True`` continues from the last one to the same weights, bit for bit.
+Determinism: the seed and the config's thread count make the same weights (checked for one and two
+threads; ``max_wall_s``, a wall-clock stop for comparisons, gives up that guarantee). A checkpoint ends
+every ``reseed_interval`` chunk (actor, critic, the value optimiser, the exploration generator, torch's RNG
+state, the curve); since each chunk starts the simulator afresh from its seed, ``resume=True`` continues
+from the last one to the same weights, bit for bit.
 """
 
 from __future__ import annotations

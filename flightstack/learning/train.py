@@ -13,8 +13,8 @@ model) is taken relative to the config's folder; the BC keys (``logs``, ``datase
 Output in DIR: ``policy.pt`` (the policy file); for PPO and the seed-002 method also checkpoints
 (``--resume`` continues from the last), ``learning_curve.png`` / ``.csv`` and ``summary.json``.
 
-The same config and seed give the same policy, bit for bit, on one machine and torch build: training
-runs on one torch thread (``threads`` in the config changes that, and the guarantee with it).
+The same config and seed give the same policy, bit for bit, on one machine and torch build, at the
+config's ``threads`` (one unless it says otherwise; the seed-002 config uses two).
 
 ``--seeds 1-3`` trains once per seed, each into ``DIR/seed<N>``, as independent jobs of
 :func:`flightstack.runs.parallel.run_many`: one after another, on ``--workers`` processes, or as tasks on
@@ -96,13 +96,13 @@ def run_train(args: argparse.Namespace) -> int:
     if args.model is not None:                    # the identified vehicle instead of the config's [model]
         config["model_file"] = str(Path(args.model).resolve())
     out = Path(args.out)
+    seed = args.seed if args.seed is not None else int(config.get("seed", 0))
     try:
         if args.seeds is None and args.ray is None:
-            seed = args.seed if args.seed is not None else int(config.get("seed", 0))
             paths = [train(config, out, seed, resume=args.resume)]
         else:
             from flightstack.runs.parallel import run_many
-            seeds = args.seeds or [args.seed if args.seed is not None else int(config.get("seed", 0))]
+            seeds = args.seeds or [seed]
             jobs = [TrainJob(config, (out / f"seed{s}" if args.seeds else out).resolve(), s, args.resume)
                     for s in seeds]
             paths = run_many(train_job, jobs, args.workers, args.ray)
