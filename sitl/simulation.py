@@ -312,7 +312,7 @@ class Simulation:
         r[start + n_obs:start + n_obs + n_act] = nn.action
         r[start + n_obs + n_act] = nn.ran_at_us == self.t_us
         r[start + n_obs + n_act + 1] = nn.inference_s * 1e6
-        r[start + n_obs + n_act + 2:] = nn.trim.trim_ned_m if nn.trim is not None else 0.0
+        r[start + n_obs + n_act + 2:] = nn.trim.trim_ned_m if nn.trim is not None and nn.flying else 0.0
 
     # ---------------------------------------------------------------- MAVLink
     def attach_mavlink(self, urls: list[str] | tuple[str, ...] | None = None, signing_key: bytes | None = None):
@@ -352,7 +352,7 @@ def _vec(prefix: str, axes: str, unit: str) -> list[str]:
 def nn_log_columns(obs_size: int, action_size: int) -> list[str]:
     """Columns added when a policy is loaded at start: its observation and action (held between its
     calls), whether it was called this step, the call's inference wall time, and the position setpoint
-    trim (NED; zero for a span that has none)."""
+    trim (NED; zero while the policy does not fly, and for a span that has none)."""
     return ([f"nn_obs_{i}" for i in range(obs_size)] + [f"nn_act_{i}" for i in range(action_size)]
             + ["nn_called", "nn_infer_us"] + _vec("nn_trim", "ned", "m"))
 

@@ -39,8 +39,10 @@ class NeuralController:
         self.trim = PositionTrim() if self.span.first == "position" else None
 
     def reset(self) -> None:
-        """Start watching a new flight: clear the policy's internal state and the schedule."""
+        """Start watching a new flight: clear the policy's internal state, the trim and the schedule."""
         self.policy.reset()
+        if self.trim is not None:
+            self.trim.reset()
         self.timer.reset()
         self.ran_at_us = None
         self.action[:] = np.nan

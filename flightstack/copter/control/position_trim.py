@@ -8,7 +8,7 @@ runtime keeps it, beside the span, as ArduCopter keeps its integrators beside it
 Integration (``gain_per_s``, ``NN_POS_I``) runs only while the setpoint stands still (its feed-forward
 below :data:`STILL_MPS`) and on the axes whose error is within :data:`ZONE_M`: the steady hold, not a
 goto's, a take-off's or a throw's transient, which the policy flies on its own. The trim is bounded per
-axis by ``limit_m`` (``NN_POS_IMAX``) and restarts at zero when the policy is engaged. A NaN setpoint
+axis by ``limit_m`` (``NN_POS_IMAX``) and restarts at zero when the policy is engaged or reset. A NaN setpoint
 axis is not trimmed.
 """
 
