@@ -236,9 +236,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="processes on this machine (default: one per core)")
     w.add_argument("--ray", default=None, metavar="ADDRESS", help=RAY_HELP)
     w.add_argument("--out", type=Path, default=None, metavar="DIR", help="also write sweep.csv and sweep.json there")
-    d = sub.add_parser("dataset", help="build a training dataset (one Parquet file) from flight logs and tlogs")
+    d = sub.add_parser("dataset", help="build a training dataset (one Parquet file) from flight logs, tlogs and "
+                                          "PX4 ULogs")
     d.add_argument("logs", metavar="LOGS", nargs="+", type=Path,
-                   help="flightstack log folders (or a folder of them, e.g. a corpus) and/or MAVLink .tlog files")
+                   help="flightstack log folders (or a folder of them, e.g. a corpus), MAVLink .tlog and "
+                        "PX4 .ulg files")
     d.add_argument("--out", required=True, type=Path, help="the Parquet file to write")
     from flightstack.mission_cli import add_parser as add_mission_parser
     add_mission_parser(sub)

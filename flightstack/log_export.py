@@ -1,5 +1,6 @@
-"""``flightstack log export LOG --to csv|parquet [--out FILE]``: a flight log's every column in a file any
-reader opens.
+"""``flightstack log export LOG --to csv|parquet|ulog [--out FILE]``: a flight log's every column in a file any
+reader opens, or its estimator, sensor, motor, setpoint and arming columns as a PX4 ULog
+(:mod:`flightstack.logs.ulog_writer`; no events file beside it).
 
 The steps go to FILE (default ``LOG/flight.csv`` or ``LOG/flight.parquet``), the events beside it as
 ``<stem>_events<suffix>``. CSV holds the values only, each written as the shortest decimal that reads back
@@ -22,7 +23,8 @@ if TYPE_CHECKING:
 
     from flightstack.logs.flight_log import FlightLog
 
-FORMATS = ("csv", "parquet")
+FORMATS = ("csv", "parquet", "ulog")
+SUFFIX = {"csv": "csv", "parquet": "parquet", "ulog": "ulg"}
 
 
 def events_path(steps_path: Path) -> Path:
@@ -40,23 +42,27 @@ def write_table(table: pa.Table, path: Path, fmt: str) -> None:
         raise ValueError(f"unknown export format {fmt!r} ({', '.join(FORMATS)})")
 
 
-def export_log(log: FlightLog, path: str | os.PathLike, fmt: str) -> tuple[Path, Path]:
-    """Write the log's steps to ``path`` and its events beside it; the two paths."""
+def export_log(log: FlightLog, path: str | os.PathLike, fmt: str) -> tuple[Path, Path | None]:
+    """Write the log's steps to ``path`` and its events beside it (not for a ULog); the two paths."""
     steps = Path(path)
+    if fmt == "ulog":
+        from flightstack.logs.ulog_writer import write_ulog
+        return write_ulog(log.table, log.run, steps), None
     write_table(log.table, steps, fmt)
     write_table(log.events, events_path(steps), fmt)
     return steps, events_path(steps)
 
 
 def add_parser(sub) -> None:
-    g = sub.add_parser("log", help="flight log tools: export to CSV or Parquet")
+    g = sub.add_parser("log", help="flight log tools: export to CSV, Parquet or PX4 ULog")
     actions = g.add_subparsers(dest="log_command", required=True)
-    e = actions.add_parser("export", help="write every column of a flight log as CSV or Parquet")
+    e = actions.add_parser("export", help="write every column of a flight log as CSV or Parquet, or its "
+                                          "estimate, IMU, motors, setpoints and arming as a PX4 ULog")
     e.add_argument("log", metavar="LOG", help="flight log folder (as flightstack sitl writes)")
     e.add_argument("--to", required=True, choices=FORMATS, help="file format")
     e.add_argument("--out", default=None, metavar="FILE",
-                   help="the steps' file (default LOG/flight.csv or LOG/flight.parquet); the events go "
-                        "beside it as <stem>_events<suffix>")
+                   help="the steps' file (default LOG/flight.csv, .parquet or .ulg); the events go "
+                        "beside it as <stem>_events<suffix> (not for ulog)")
 
 
 def run_log(args: argparse.Namespace) -> int:
@@ -72,12 +78,15 @@ def run_log(args: argparse.Namespace) -> int:
     if log.truncated:
         print(f"flightstack log export: {args.log} was cut short; exporting the {len(log)} intact rows",
               file=sys.stderr)
-    out = Path(args.out) if args.out is not None else Path(args.log) / f"flight.{args.to}"
+    out = Path(args.out) if args.out is not None else Path(args.log) / f"flight.{SUFFIX[args.to]}"
     try:
         paths = export_log(log, out, args.to)
     except (OSError, pa.ArrowException) as exc:
         print(f"flightstack log export: cannot write {out}: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {paths[0]} ({len(log)} rows × {log.table.num_columns} columns) and {paths[1]} "
-          f"({log.events.num_rows} events)")
+    if paths[1] is None:
+        print(f"wrote {paths[0]} ({len(log)} steps as PX4 ULog topics)")
+    else:
+        print(f"wrote {paths[0]} ({len(log)} rows × {log.table.num_columns} columns) and {paths[1]} "
+              f"({log.events.num_rows} events)")
     return 0

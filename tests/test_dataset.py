@@ -1,4 +1,5 @@
-"""Logs → dataset: real SITL flights (flight logs and the tlog of the same flight) into one Parquet file."""
+"""Logs → dataset: real SITL flights (flight logs, the tlog of the same flight, and its PX4 ULog export read by
+pyulog) into one Parquet file."""
 
 from __future__ import annotations
 
@@ -11,13 +12,15 @@ import pyarrow.parquet as pq
 import pytest
 from mavlink_sitl import free_port
 from pymavlink.dialects.v20 import ardupilotmega as m
+from pyulog import ULog
 from scenario import make_sim
 
-from flightstack.cli import build_parser
+from flightstack.cli import build_parser, main
 from flightstack.frames import GRAVITY_MPS2
 from flightstack.learning.dataset import DatasetError, build_dataset, load_dataset, run_dataset
 from flightstack.learning.tlog_import import IMU, MODE, MOTORS, POS_VEL, QUAT, RATE, SETPOINT
 from flightstack.logs.flight_log import FLIGHT_FILE, read_flight_log
+from flightstack.logs.ulog_topics import TOPICS
 from flightstack.mavlink.streams import DEFAULT_RATES_HZ
 from flightstack.mavlink.tlog import TLOG_FILE, TlogWriter
 
@@ -224,3 +227,51 @@ def test_tlog_messages_our_endpoint_does_not_send(tmp_path):
     np.testing.assert_array_equal(motors[2], [1.0, 0.5, 0.0, 0.25])
     np.testing.assert_array_equal([ds.column(f"sp_pos_{a}_m")[2] for a in "ned"], [1.0, 2.0, -3.0])
     assert all(np.isnan(ds.column(f"sp_vel_{a}_mps")[2]) for a in "ned")
+
+
+def test_ulog_export_opens_in_pyulog_and_reads_back_as_the_flight(logs, tmp_path):
+    ulg = tmp_path / "a.ulg"
+    assert main(["log", "export", str(logs["a"]), "--to", "ulog", "--out", str(ulg)]) == 0
+    log = read_flight_log(logs["a"])
+    parsed = ULog(str(ulg))                                    # PX4's own parser reads what we wrote
+    assert not parsed.file_corruption
+    assert {d.name for d in parsed.data_list} == {t.name for t in TOPICS}
+    att = parsed.get_dataset("vehicle_attitude").data
+    np.testing.assert_array_equal(att["timestamp"], np.round(log.column("t_s") * 1e6).astype(np.uint64))
+    np.testing.assert_array_equal(att["q[0]"], log.column("est_qw").astype(np.float32))   # scalar first
+    params = log.run["params"]
+    name = next(k for k, v in sorted(params.items()) if isinstance(v, float) and v != 0.0)
+    assert parsed.initial_parameters[name] == pytest.approx(params[name], rel=1e-6)
+    assert parsed.msg_info_dict["sys_name"] == "flightstack"
+
+    ds_path = tmp_path / "d.parquet"
+    build_dataset([logs["a"], ulg], ds_path)
+    ds = load_dataset(ds_path)
+    assert [f["kind"] for f in ds.flights] == ["flightstack-log", "ulog"] and not ds.flights[1]["truncated"]
+    assert ds.flights[1]["run"]["params"][name] == pytest.approx(params[name], rel=1e-6)
+    mine, theirs = ds.flight_slices()
+    assert theirs.stop - theirs.start == mine.stop - mine.start
+    for column in QUAT + RATE + POS_VEL + IMU + MOTORS + SETPOINT:        # float32 in ULog
+        np.testing.assert_array_equal(ds.column(column)[theirs],
+                                      ds.column(column)[mine].astype(np.float32).astype(np.float64), err_msg=column)
+    np.testing.assert_array_equal(ds.column("armed")[theirs], ds.column("armed")[mine])
+    assert 0 < ds.column("armed")[theirs].sum() < theirs.stop - theirs.start     # armed part of the flight
+    assert np.all(np.isnan(ds.column("truth_pos_n_m")[theirs]))               # not a ULog topic of ours
+
+
+def test_cut_or_foreign_ulog(logs, tmp_path):
+    ulg = tmp_path / "a.ulg"
+    assert main(["log", "export", str(logs["a"]), "--to", "ulog", "--out", str(ulg)]) == 0
+    data = ulg.read_bytes()
+    cut = tmp_path / "cut.ulg"
+    cut.write_bytes(data[:len(data) // 2 + 7])                                # mid-message
+    whole_rows = read_flight_log(logs["a"]).table.num_rows
+    summary = build_dataset([cut], tmp_path / "c.parquet")
+    ds = load_dataset(tmp_path / "c.parquet")
+    assert 0 < len(ds) < whole_rows and summary.truncated == [str(cut)] and ds.flights[0]["truncated"]
+    assert not np.any(np.isnan(ds.column("est_qw")))
+    garbage = tmp_path / "garbage.ulg"
+    garbage.write_bytes(np.random.default_rng(0).bytes(20_000))
+    with pytest.raises(DatasetError, match="garbage.ulg: not a readable ULog"):
+        build_dataset([garbage], tmp_path / "g.parquet")
+    assert summary.flights == 1

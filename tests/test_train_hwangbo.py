@@ -105,13 +105,35 @@ def test_resume_continues_to_the_uninterrupted_weights(tmp_path):
 
 def test_shipped_seed002_policy_flies_the_full_sitl_on_the_estimate():
     """``models/policies/position_mixer_hwangbo.pt`` (the seed-002 method, seed 0) from take-off: a 10 m
-    GUIDED hover on the estimate and, flown on truth, within the issue's 0.01 m (its card: 0.031 m and
-    0.0066 m on the full suite)."""
+    GUIDED hover on the estimate and, flown on truth, within the issue's 0.01 m over the suite's 10-s hold
+    (its card: 0.032 m and 0.0087 m on the full suite)."""
     from sitl.eval_scenarios import ControllerSpec, hover
+    from sitl.evaluate import FULL
     spec = ControllerSpec("policy", "models/policies/position_mixer_hwangbo.pt")
-    on_estimate = hover(spec, seed=1, hold_s=5.0, settle_s=3.0)
-    on_truth = hover(spec, seed=1, hold_s=5.0, settle_s=3.0, state_source="truth")
+    on_estimate = hover(spec, seed=1, hold_s=FULL.hover_s, settle_s=FULL.settle_s)
+    on_truth = hover(spec, seed=1, hold_s=FULL.hover_s, settle_s=FULL.settle_s, state_source="truth")
     assert on_estimate["flew"] and on_truth["flew"]
     assert on_estimate["rms_est_m"] < 0.06 and on_truth["rms_truth_m"] < 0.01
     card = load_policy("models/policies/position_mixer_hwangbo.pt").card
     assert card["provenance"]["method"] == "hwangbo" and card["span"] == ["position", "mixer"]
+
+
+def test_tail_average_is_the_mean_of_the_last_iterates_and_survives_a_resume(tmp_path):
+    """``average_last = 2`` of 3 iterations exports the mean of the actor after iterations 1 and 2 (the
+    checkpoints hold each iterate); a run whose last checkpoint is lost resumes to the same average."""
+    import shutil
+    config = load_config(CI)
+    small = _small(config, iterations=3, reseed_interval=1, average_last=2)
+    averaged = _weights(train(small, tmp_path / "avg", seed=3, progress=False))
+    iterates = [torch.load(tmp_path / "avg" / "checkpoints" / f"model_{i}.pt", weights_only=False)["actor"]
+                for i in (1, 2)]
+    for k, v in averaged.items():
+        mean = (iterates[0][f"net.{k}"].double() + iterates[1][f"net.{k}"].double()) / 2
+        assert torch.allclose(v.double(), mean, rtol=0, atol=1e-7), k
+        assert not torch.equal(v, iterates[1][f"net.{k}"])                 # not the last iterate
+    shutil.copytree(tmp_path / "avg", tmp_path / "cut")
+    (tmp_path / "cut" / "checkpoints" / "model_2.pt").unlink()
+    resumed = _weights(train(small, tmp_path / "cut", seed=3, resume=True, progress=False))
+    assert all(torch.equal(averaged[k], resumed[k]) for k in averaged)
+    with pytest.raises(ValueError, match="average_last"):
+        train(_small(config, iterations=2, average_last=3), tmp_path / "bad", seed=3, progress=False)

@@ -36,11 +36,26 @@ _DTYPE = torch.float32
 
 def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
     """[N, 4] scalar-last FRD→NED quaternions → [N, 3, 3] rotation matrices ``v_ned = R v_frd``."""
+    rows = rotation_rows(q.reshape(-1, 4).T)
+    return rows.T.reshape(q.shape[:-1] + (3, 3))
+
+
+def rotation_rows(q: torch.Tensor) -> torch.Tensor:
+    """Component-major [4, M] quaternions → [9, M] rotation matrices, entry ``R[i, j]`` in row ``3 i + j``:
+    one matmul of the quaternion's outer product with the quadratic form (the ``[N, 4]`` element-wise
+    formula costs ~10× as much on CPU, where a 4- or 16-wide inner axis is slow to broadcast)."""
+    q = q.contiguous()                          # a transposed [N, 4] view is ~30× slower to broadcast
+    return _ROTATION_FORM[q.dtype] @ (q[:, None] * q[None]).reshape(16, -1)
+
+
+def _rotation_polynomial(q: torch.Tensor) -> torch.Tensor:
+    """[N, 4] → [N, 3, 3]: the rotation matrix as a homogeneous quadratic in ``q`` (the 1 on the diagonal
+    written as ``|q|²``), element by element; what :data:`_ROTATION_FORM` is built from."""
     x, y, z, w = q.unbind(-1)
     return torch.stack((
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z,
     ), dim=-1).reshape(q.shape[:-1] + (3, 3))
 
 
@@ -63,12 +78,12 @@ def _bilinear(f, size_a: int, size_b: int) -> torch.Tensor:
 
 
 def _rotation_form(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """The symmetric bilinear form whose quadratic form is ``quat_to_matrix`` made homogeneous (the 1 on
-    the diagonal written as ``|q|²``), by polarisation: ``B(a, b) = (Q(a + b) − Q(a − b)) / 4``."""
-    def homogeneous(q: torch.Tensor) -> torch.Tensor:
-        eye = torch.eye(3, dtype=q.dtype)
-        return quat_to_matrix(q) + ((q * q).sum(-1) - 1.0)[:, None, None] * eye
-    return (homogeneous(a + b) - homogeneous(a - b)) / 4.0
+    """The symmetric bilinear form of :func:`_rotation_polynomial`, by polarisation:
+    ``B(a, b) = (Q(a + b) − Q(a − b)) / 4``."""
+    return (_rotation_polynomial(a + b) - _rotation_polynomial(a - b)) / 4.0
+
+
+_ROTATION_FORM = {dtype: _bilinear(_rotation_form, 4, 4).to(dtype) for dtype in (torch.float32, torch.float64)}
 
 
 class BatchedQuad:
@@ -135,7 +150,7 @@ class BatchedQuad:
         # forms of the rotation matrix and the quaternion product.
         self._mix = torch.tensor([[-1.0, -1.0, -1.0, -1.0], [0.0, -arm, 0.0, arm], [arm, 0.0, -arm, 0.0],
                                   [1.0, -1.0, 1.0, -1.0]], dtype=_DTYPE, device=dev)
-        self._rotation_m = _bilinear(_rotation_form, 4, 4).to(dev)
+        self._rotation_m = _ROTATION_FORM[_DTYPE].to(dev)
         self._quat_mul_m = _bilinear(quat_multiply, 4, 4).to(dev)
         # Command FIFO [depth, rotor, env]; _fifo_index[h] picks, when the head is at h, each vehicle's
         # command from `latency` steps ago (flat indices into the FIFO).
@@ -284,29 +299,39 @@ class BatchedQuad:
 
     def _draw_figures(self, ids: torch.Tensor) -> None:
         r, mdl, m, dt = self.randomisation, self.model, ids.numel(), self.dt_s
-        inertia = torch.tensor(mdl.inertia_kgm2, dtype=_DTYPE, device=self.device)[:, None]
-        self.mass_kg[ids] = mdl.mass_kg * self._scale(r.mass_frac, (m,))
-        self._inertia[:, ids] = inertia * self._scale(r.inertia_frac, (3, m))
-        self.thrust_coeff[ids] = mdl.thrust_coeff * self._scale(r.thrust_coeff_frac, (m,))
-        self.moment_coeff_m[ids] = mdl.moment_coeff_m * self._scale(r.moment_coeff_frac, (m,))
-        self.motor_tau_up_s[ids] = mdl.motor_tau_up_s * self._scale(r.motor_tau_frac, (m,))
-        self.motor_tau_down_s[ids] = mdl.motor_tau_down_s * self._scale(r.motor_tau_frac, (m,))
-        self.rotor_drag_coeff[ids] = mdl.rotor_drag_coeff * self._scale(r.rotor_drag_frac, (m,))
+        # Columns: mass, inertia x y z, thrust and moment coefficients, spin-up and spin-down time
+        # constants, rotor drag; one uniform draw scaled to each figure's [1 − f, 1 + f].
+        frac = torch.tensor([r.mass_frac] + [r.inertia_frac] * 3 + [r.thrust_coeff_frac, r.moment_coeff_frac]
+                            + [r.motor_tau_frac] * 2 + [r.rotor_drag_frac], dtype=_DTYPE, device=self.device)
+        nominal = torch.tensor([mdl.mass_kg, *mdl.inertia_kgm2, mdl.thrust_coeff, mdl.moment_coeff_m,
+                                mdl.motor_tau_up_s, mdl.motor_tau_down_s, mdl.rotor_drag_coeff],
+                               dtype=_DTYPE, device=self.device)
+        u = torch.rand(m, 9, generator=self.generator, dtype=_DTYPE, device=self.device)
+        fig = (nominal * (1.0 + frac * (2.0 * u - 1.0))).T                          # [9, m]
+        mass, inertia, thrust, moment, tau_up, tau_down, drag = fig[0], fig[1:4], *fig[4:9]
+        self.mass_kg[ids] = mass
+        self._inertia[:, ids] = inertia
+        self.thrust_coeff[ids] = thrust
+        self.moment_coeff_m[ids] = moment
+        self.motor_tau_up_s[ids] = tau_up
+        self.motor_tau_down_s[ids] = tau_down
+        self.rotor_drag_coeff[ids] = drag
         lo, hi = r.latency_steps
-        self.latency_steps[ids] = torch.randint(lo, hi + 1, (m,), generator=self.generator, device=self.device)
+        latency = torch.randint(lo, hi + 1, (m,), generator=self.generator, device=self.device)
+        self.latency_steps[ids] = latency
 
-        self._inv_mass[ids] = 1.0 / self.mass_kg[ids]
+        self._inv_mass[ids] = 1.0 / mass
         # Exact discretisation of the first-order lag over one step (float64 for the small exponent).
-        self._alpha_up[ids] = (-torch.expm1(-dt / self.motor_tau_up_s[ids].double())).to(_DTYPE)
-        self._alpha_down[ids] = (-torch.expm1(-dt / self.motor_tau_down_s[ids].double())).to(_DTYPE)
-        self._neg_drag[ids] = -self.rotor_drag_coeff[ids]
-        i = self._inertia[:, ids]
-        self._rate_gain[:, ids] = dt / i
-        self._gyro_gain[:, ids] = -dt * (i.roll(-2, 0) - i.roll(-1, 0)) / i
+        alpha = (-torch.expm1(-dt / torch.stack((tau_up, tau_down)).double())).to(_DTYPE)
+        self._alpha_up[ids] = alpha[0]
+        self._alpha_down[ids] = alpha[1]
+        self._neg_drag[ids] = -drag
+        self._rate_gain[:, ids] = dt / inertia
+        self._gyro_gain[:, ids] = -dt * (inertia.roll(-2, 0) - inertia.roll(-1, 0)) / inertia
         depth, n = self._fifo.shape[0], self.num_envs
-        slot = (torch.arange(depth, device=self.device)[:, None] - self.latency_steps[None]) % depth    # [depth, N]
-        within = torch.arange(4 * n, device=self.device).view(4, n)
-        self._fifo_index.copy_((slot[:, None] * (4 * n) + within[None]).view(depth, 4 * n))
+        slot = (torch.arange(depth, device=self.device)[:, None] - latency[None]) % depth    # [depth, m]
+        within = torch.arange(4, device=self.device)[:, None] * n + ids[None]              # [4, m]
+        self._fifo_index.view(depth, 4, n)[:, :, ids] = slot[:, None] * (4 * n) + within[None]
 
     def _draw_estimate_error(self, ids: torch.Tensor) -> None:
         """Start those vehicles' error processes from their stationary distribution."""

@@ -1,21 +1,22 @@
 """Training data from flight logs: many flights in one Parquet file, one row per logged step.
 
-``build_dataset(sources, out)`` reads flightstack log folders (``flightstack.logs.flight_log``) and
-MAVLink ``.tlog`` files (:mod:`flightstack.learning.tlog_import`) and writes ONE Parquet file (pyarrow) whose
+``build_dataset(sources, out)`` reads flightstack log folders (``flightstack.logs.flight_log``), MAVLink
+``.tlog`` files (:mod:`flightstack.learning.tlog_import`) and PX4 ULog ``.ulg`` files
+(:mod:`flightstack.learning.ulog_import`) and writes ONE Parquet file (pyarrow) whose
 columns are the flight-log column names (float64; the union over the sources, NaN where a source lacks
 one), ``t_s`` and ``flight`` (int32, the index into the flights list). Rows of a flight are contiguous and
 in time order; a flight-log source's values are copied bit for bit. The schema metadata key
 ``flightstack.dataset`` holds JSON::
 
     {"format": "flightstack-dataset/1",
-     "flights": [{"source": str, "kind": "flightstack-log" | "tlog", "run": {...}, "rate_hz": float,
+     "flights": [{"source": str, "kind": "flightstack-log" | "tlog" | "ulog", "run": {...}, "rate_hz": float,
                   "rows": int, "truncated": bool, "events": [{"t_us": int, "severity": int, "text": str}]},
                  ...]}
 
 ``run`` is the log's run metadata (seed, vehicle parameters ``params``, physics_dt_us, wind, ...; ``{}``
-for a tlog). ``events`` is the log's events stream (mode changes, arming, failsafes, and the
+for a tlog, ``{"params": ...}`` from a ULog's parameters). ``events`` is the log's events stream (mode changes, arming, failsafes, and the
 ``Disturbance:`` events of :mod:`flightstack.logs.disturbances` that ``flightstack sysid`` leaves out),
-``t_us`` on the same clock as ``t_s``; ``[]`` for a tlog. A killed or cut log contributes its intact rows
+``t_us`` on the same clock as ``t_s``; ``[]`` for a tlog or a ULog. A killed or cut log contributes its intact rows
 and is reported as truncated; a source with no intact rows is reported and left out. A source that cannot
 be read raises :class:`DatasetError` naming it, before anything is written; the file is written to a
 temporary name and renamed, so ``out`` is either the whole new dataset or untouched. PX4 ULog is not
@@ -45,6 +46,7 @@ METADATA_KEY = b"flightstack.dataset"
 FLIGHT_COLUMN = "flight"
 TIME_COLUMN = "t_s"
 TLOG_SUFFIX = ".tlog"
+ULOG_SUFFIX = ".ulg"
 
 
 class DatasetError(ValueError):
@@ -114,7 +116,7 @@ def expand_sources(sources: list[Path]) -> list[Path]:
 
 
 def read_source(source: str | os.PathLike) -> FlightData:
-    """One source: a flightstack log folder or a ``.tlog`` file. Raises :class:`DatasetError`."""
+    """One source: a flightstack log folder, a ``.tlog`` or a ``.ulg`` file. Raises :class:`DatasetError`."""
     path = Path(source)
     if path.is_dir():
         try:
@@ -132,9 +134,16 @@ def read_source(source: str | os.PathLike) -> FlightData:
         except TlogError as exc:
             raise DatasetError(str(exc)) from None
         return FlightData(tlog.table, str(path), "tlog", {}, tlog.rate_hz, tlog.truncated, [])
+    if path.is_file() and path.suffix == ULOG_SUFFIX:
+        from flightstack.learning.ulog_import import UlogError, read_ulog
+        try:
+            ulog = read_ulog(path)
+        except UlogError as exc:
+            raise DatasetError(str(exc)) from None
+        return FlightData(ulog.table, str(path), "ulog", {"params": ulog.params}, ulog.rate_hz, ulog.truncated, [])
     if not path.exists():
         raise DatasetError(f"{path}: no such file or folder")
-    raise DatasetError(f"{path}: not a flightstack log folder or a MAVLink {TLOG_SUFFIX} file")
+    raise DatasetError(f"{path}: not a flightstack log folder, a MAVLink {TLOG_SUFFIX} or a PX4 {ULOG_SUFFIX} file")
 
 
 def _log_rate_hz(run: dict, table: pa.Table) -> float:

@@ -155,35 +155,32 @@ class HoverEnv:
             self.episode_length_buf = torch.randint(0, self.max_episode_steps, (n,), generator=self.generator)
         self.obs = self.observe()
 
-    def _uniform(self, k: int, *shape: int, half_width: float) -> torch.Tensor:
-        return (2.0 * torch.rand(k, *shape, generator=self.generator) - 1.0) * half_width
-
     def reset_envs(self, env_ids: torch.Tensor) -> None:
         """Draw new episodes for ``env_ids``: setpoint, start state (calm or thrown), vehicle figures."""
         c, k = self.cfg, len(env_ids)
         if k == 0:
             return
-        throw = torch.rand(k, generator=self.generator) < c.throw_fraction
+        # One draw for the episode's 19 uniform figures (columns below), each mapped to its range.
+        u = torch.rand(k, 19, generator=self.generator)
+        sym = 2.0 * u - 1.0                                       # uniform in [-1, 1]
+        throw = u[:, 0] < c.throw_fraction
+        moving = u[:, 1] < c.moving_fraction
         tilt = torch.where(throw, c.throw_tilt_rad, c.calm_tilt_rad)
-        speed = torch.where(throw, c.throw_speed_mps, c.calm_speed_mps).unsqueeze(1)
-        rate = torch.where(throw, c.throw_rate_radps, c.calm_rate_radps).unsqueeze(1)
-        roll = self._uniform(k, half_width=1.0) * tilt
-        pitch = self._uniform(k, half_width=1.0) * tilt
-        yaw = self._uniform(k, half_width=math.pi)
+        spread = torch.stack((torch.where(throw, c.throw_speed_mps, c.calm_speed_mps),
+                              torch.where(throw, c.throw_rate_radps, c.calm_rate_radps)), dim=1)
+        roll, pitch = (sym[:, 2:4] * tilt[:, None]).unbind(1)
+        yaw = sym[:, 4] * math.pi
         sp_pos = torch.zeros(k, 3)
         sp_pos[:, 2] = c.setpoint_down_m
-        pos = sp_pos + self._uniform(k, 3, half_width=c.pos_offset_m)
-        vel = self._uniform(k, 3, half_width=1.0) * speed
-        omega = self._uniform(k, 3, half_width=1.0) * rate
+        pos = sp_pos + sym[:, 5:8] * c.pos_offset_m
+        vel, omega = (sym[:, 8:14].view(k, 2, 3) * spread[:, :, None]).unbind(1)
         self.sp_pos_ned_m[env_ids] = sp_pos
-        self.sp_yaw_rad[env_ids] = torch.remainder(yaw + self._uniform(k, half_width=c.yaw_offset_rad) + math.pi,
+        self.sp_yaw_rad[env_ids] = torch.remainder(yaw + sym[:, 14] * c.yaw_offset_rad + math.pi,
                                                    2 * math.pi) - math.pi
-        moving = torch.rand(k, generator=self.generator) < c.moving_fraction
         sp_vel = torch.zeros(k, 3)
-        sp_vel[:, :2] = self._uniform(k, 2, half_width=c.sp_speed_max_mps) * moving.unsqueeze(1)
+        sp_vel[:, :2] = sym[:, 15:17] * (c.sp_speed_max_mps * moving[:, None])
         self.sp_vel_ff_ned_mps[env_ids] = sp_vel
-        wind_dir = self._uniform(k, half_width=math.pi)
-        wind_speed = torch.rand(k, generator=self.generator) * c.wind_max_mps
+        wind_dir, wind_speed = sym[:, 17] * math.pi, u[:, 18] * c.wind_max_mps
         self.quad.wind_ned_mps[env_ids] = torch.stack(
             (wind_speed * torch.cos(wind_dir), wind_speed * torch.sin(wind_dir), torch.zeros(k)), dim=1)
         self.prev_action[env_ids] = self.action_offset

@@ -38,7 +38,10 @@ formulation, and the part the thesis lacked that keeps each step bounded; (c) th
 normalised per iteration and observation normalisation is frozen from the untrained policy's first
 flights, so the KL the trust region measures is the policy's true change; (d) the value function sees
 ground truth (asymmetric, as the PPO here), and thousands of vehicles fly in one torch batch instead of
-one quadrotor in real time. The thesis (seed 002) never converged; ``bench/bench_training.py --compare``
+one quadrotor in real time; (e) with ``average_last = N`` the exported policy is the mean of the last N
+iterates' weights (tail averaging, as stochastic weight averaging does for SGD): each trust-region step
+still moves the policy by ``max_kl``, and the mean takes out that step-to-step scatter (on the hover task
+its vertical offset, which the runtime's setpoint trim then has less of to remove). The thesis (seed 002) never converged; ``bench/bench_training.py --compare``
 measures this one against PPO.
 
 Determinism: the seed and the config's thread count make the same weights (checked for one and two
@@ -94,6 +97,7 @@ class HwangboConfig:
     critic_hidden_dims: tuple[int, ...] = (128, 128)
     output_gain: float = 0.01        # untrained policy ≈ hover command
     max_wall_s: float = 0.0          # > 0: stop after this much training wall time (not deterministic)
+    average_last: int = 0            # > 0: export the mean of the actor's weights over the last N iterations
 
     @classmethod
     def from_dict(cls, d: dict) -> "HwangboConfig":
@@ -165,13 +169,14 @@ def _set_flat(params: list[nn.Parameter], flat: torch.Tensor) -> None:
 def rollout(env: HoverEnv, actor: nn.Module, steps: int, first_noise: torch.Tensor | None = None,
             snapshot_at: tuple[int, ...] = ()) -> dict:
     """Fly ``steps`` deterministic policy steps from the env's state (``first_noise`` added to the first
-    action); copies of the env taken before the steps in ``snapshot_at``. Returns the window's tensors."""
+    action); copies of the env taken before the steps in ``snapshot_at``. Returns the window's tensors;
+    the ended episodes' last critic observations as rows ``ended_obs`` at (``ended_t``, ``ended_env``)."""
     n = env.num_envs
     critic = torch.empty(steps + 1, n, env.obs["critic"].shape[1])
     policy = torch.empty(steps, n, env.obs["policy"].shape[1])
     rewards, terminated, truncated = (torch.zeros(steps, n), torch.zeros(steps, n, dtype=torch.bool),
                                       torch.zeros(steps, n, dtype=torch.bool))
-    trunc_obs = torch.zeros_like(critic[:steps])
+    ended_t, ended_env, ended_obs = [], [], []
     snapshots, returns = {}, []
     for t in range(steps):
         if t in snapshot_at:
@@ -183,21 +188,37 @@ def rollout(env: HoverEnv, actor: nn.Module, steps: int, first_noise: torch.Tens
             action = action + first_noise
         _, rewards[t], terminated[t], truncated[t], info = env.step(action)
         if "ended" in info:
-            trunc_obs[t, info["ended"]] = info["final_obs"]["critic"]
+            ended_t.append(torch.full_like(info["ended"], t))
+            ended_env.append(info["ended"])
+            ended_obs.append(info["final_obs"]["critic"])
             returns.append(info["episode_return"])
     critic[steps] = env.obs["critic"]
+    empty = torch.zeros(0, dtype=torch.long)
     return {"critic": critic, "policy": policy, "rewards": rewards, "terminated": terminated,
-            "truncated": truncated, "trunc_obs": trunc_obs, "snapshots": snapshots,
+            "truncated": truncated, "snapshots": snapshots,
+            "ended_t": torch.cat(ended_t) if ended_t else empty,
+            "ended_env": torch.cat(ended_env) if ended_env else empty,
+            "ended_obs": torch.cat(ended_obs) if ended_obs else critic.new_zeros(0, critic.shape[2]),
             "episode_returns": torch.cat(returns) if returns else torch.zeros(0)}
 
 
-def window_values(critic_net: nn.Module, w: dict, start: int, end: int, gamma: float, lam: float) -> torch.Tensor:
-    """TD(λ) returns of the window's steps ``start … end − 1``, bootstrapped with the value at ``end``."""
+def critic_values(critic_net: nn.Module, w: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """The value of every state of a window ``[S + 1, N]`` and of each ended episode's last state, at its
+    step and vehicle ``[S, N]`` (0 elsewhere): the critic runs on those rows only."""
     with torch.no_grad():
-        values = critic_net(w["critic"][start:end + 1]).squeeze(-1)
-        trunc_values = critic_net(w["trunc_obs"][start:end]).squeeze(-1)
-    return lambda_returns(w["rewards"][start:end], values, w["terminated"][start:end], w["truncated"][start:end],
-                          trunc_values, gamma, lam)
+        values = critic_net(w["critic"]).squeeze(-1)
+        ended_values = torch.zeros_like(values[:-1])
+        if len(w["ended_t"]):
+            ended_values[w["ended_t"], w["ended_env"]] = critic_net(w["ended_obs"]).squeeze(-1)
+    return values, ended_values
+
+
+def window_returns(w: dict, values: torch.Tensor, ended_values: torch.Tensor, start: int, end: int, gamma: float,
+                   lam: float) -> torch.Tensor:
+    """TD(λ) returns of the window's steps ``start … end − 1``, bootstrapped with the value at ``end``
+    (``values``, ``ended_values``: :func:`critic_values` of the window)."""
+    return lambda_returns(w["rewards"][start:end], values[start:end + 1], w["terminated"][start:end],
+                          w["truncated"][start:end], ended_values[start:end], gamma, lam)
 
 
 def fit_value(critic_net: nn.Module, optimiser: torch.optim.Optimizer, obs: torch.Tensor, targets: torch.Tensor,
@@ -298,6 +319,8 @@ def train_hwangbo(config: dict, out_dir: Path, seed: int, resume: bool = False, 
     h = HwangboConfig.from_dict(config.get("hwangbo", {}))
     if not 1 <= h.branch_steps <= h.rollout_steps:
         raise ValueError("[hwangbo] needs 1 <= branch_steps <= rollout_steps")
+    if not 0 <= h.average_last <= h.iterations:
+        raise ValueError("[hwangbo] needs 0 <= average_last <= iterations")
     model = quad_model_from_config(config)
     env_cfg = HoverTaskConfig.from_dict(config.get("env", {}))
     randomisation = randomisation_from_dict(config.get("randomisation"))
@@ -312,6 +335,8 @@ def train_hwangbo(config: dict, out_dir: Path, seed: int, resume: bool = False, 
     critic_net = Normalised(Mlp(obs_size, 1, h.critic_hidden_dims, h.activation, "none"),
                             *obs_statistics(first["critic"]))
     value_opt = torch.optim.Adam(critic_net.parameters(), lr=h.value_lr)
+    actor_params = [p for p in actor.parameters() if p.requires_grad]
+    average = {"sum": torch.zeros_like(_flat(p.detach() for p in actor_params), dtype=torch.float64), "count": 0}
     curve: list[dict] = []
     start, wall_before_s = 0, 0.0
     if resume:
@@ -325,6 +350,7 @@ def train_hwangbo(config: dict, out_dir: Path, seed: int, resume: bool = False, 
         generator.set_state(ckpt["generator"])
         torch.set_rng_state(ckpt["torch_rng"])
         curve, wall_before_s, initial_score = ckpt["curve"], ckpt["wall_s"], ckpt["initial_score"]
+        average = ckpt.get("average", average)
         start = ckpt["iteration"] + 1
     else:
         initial_score = evaluate_config(config, model, randomisation, actor, seed)
@@ -339,22 +365,26 @@ def train_hwangbo(config: dict, out_dir: Path, seed: int, resume: bool = False, 
         junctions = tuple(sorted(torch.randperm(last_window + 1, generator=generator)[:h.branches].tolist()))
         main = rollout(env, actor, h.rollout_steps, snapshot_at=junctions)
         # value function: regression on the main trajectories' TD(λ) returns
-        targets = window_values(critic_net, main, 0, h.rollout_steps, h.gamma, h.lam)
+        targets = window_returns(main, *critic_values(critic_net, main), 0, h.rollout_steps, h.gamma, h.lam)
         value_loss = fit_value(critic_net, value_opt, main["critic"][:-1].reshape(-1, obs_size),
                                targets.reshape(-1), h, generator)
         # branches: one exploratory action at each junction, paired with the main trajectory's window
+        main_values = critic_values(critic_net, main)             # the fitted critic's, shared by the junctions
         obs_k, noise_k, adv_k = [], [], []
         for t in junctions:
             noise = h.noise_std * torch.randn(n, 4, generator=generator)
             branch = rollout(main["snapshots"][t], actor, h.branch_steps, first_noise=noise)
-            q_f = window_values(critic_net, branch, 0, h.branch_steps, h.gamma, 1.0)[0]
-            q_p = window_values(critic_net, main, t, t + h.branch_steps, h.gamma, 1.0)[0]
+            q_f = window_returns(branch, *critic_values(critic_net, branch), 0, h.branch_steps, h.gamma, 1.0)[0]
+            q_p = window_returns(main, *main_values, t, t + h.branch_steps, h.gamma, 1.0)[0]
             obs_k.append(main["policy"][t])
             noise_k.append(noise)
             adv_k.append(q_f - q_p)
         adv = torch.cat(adv_k)
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         step = natural_gradient_step(actor, torch.cat(obs_k), torch.cat(noise_k), adv, h)
+        if it >= h.iterations - h.average_last:                 # tail averaging of the iterates
+            average["sum"] += _flat(p.detach() for p in actor_params)
+            average["count"] += 1
         ret = main["episode_returns"]
         curve.append({"iteration": it, "mean_step_reward": float(main["rewards"].mean()),
                       "mean_episode_return": float(ret.mean()) if len(ret) else math.nan, "episodes": len(ret),
@@ -366,11 +396,13 @@ def train_hwangbo(config: dict, out_dir: Path, seed: int, resume: bool = False, 
             torch.save({"iteration": it, "actor": actor.state_dict(), "critic": critic_net.state_dict(),
                         "value_opt": value_opt.state_dict(), "generator": generator.get_state(),
                         "torch_rng": torch.get_rng_state(), "curve": curve, "wall_s": curve[-1]["wall_s"],
-                        "initial_score": initial_score}, ckpt_dir / f"model_{it}.pt")
+                        "initial_score": initial_score, "average": average}, ckpt_dir / f"model_{it}.pt")
         if h.max_wall_s > 0 and curve[-1]["wall_s"] >= h.max_wall_s:
             break
     bar.close()
     wall_s = wall_before_s + time.perf_counter() - t0
+    if average["count"]:
+        _set_flat(actor_params, (average["sum"] / average["count"]).to(torch.float32))
 
     actor.eval()
     score = evaluate_config(config, model, randomisation, actor, seed)

@@ -17,18 +17,13 @@ from collections.abc import Callable
 
 import torch
 
-from flightstack.learning.batched_quad import quat_to_matrix
+from flightstack.learning.batched_quad import rotation_rows
 
 
-def heading_matrix(yaw_rad: torch.Tensor) -> torch.Tensor:
-    """``[N]`` yaw angles → ``[N, 3, 3]`` rotations heading frame → NED (a turn about down)."""
-    c, s = torch.cos(yaw_rad), torch.sin(yaw_rad)
-    zero, one = torch.zeros_like(c), torch.ones_like(c)
-    return torch.stack((c, -s, zero, s, c, zero, zero, zero, one), dim=-1).reshape(*yaw_rad.shape, 3, 3)
-
-
-def _rotate(matrix: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
-    return (matrix @ vec.unsqueeze(-1)).squeeze(-1)
+def _to_heading(c: torch.Tensor, s: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Component-major NED vectors / matrix columns ``[3, N]`` → the heading frame (a turn by −yaw about
+    down, given as its cos and sin)."""
+    return torch.stack((c * v[0] + s * v[1], c * v[1] - s * v[0], v[2]))
 
 
 def position_v1(pos_ned_m: torch.Tensor, vel_ned_mps: torch.Tensor, quat: torch.Tensor,
@@ -36,13 +31,15 @@ def position_v1(pos_ned_m: torch.Tensor, vel_ned_mps: torch.Tensor, quat: torch.
                 sp_vel_ff_ned_mps: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
     """``position_v1`` for a batch: heading←body matrix (9, row-major), position error and velocity error
     w.r.t. the feed-forward in the heading frame, body rate, then the previous action → ``[N, 18 + A]``.
-    A NaN setpoint axis contributes a zero error, as in the numpy builder."""
-    to_heading = heading_matrix(sp_yaw_rad).transpose(-1, -2)
-    att = to_heading @ quat_to_matrix(quat)
-    pos_err = torch.nan_to_num(sp_pos_ned_m - pos_ned_m, nan=0.0)
-    vel_err = torch.nan_to_num(sp_vel_ff_ned_mps - vel_ned_mps, nan=0.0)
-    return torch.cat((att.flatten(-2), _rotate(to_heading, pos_err), _rotate(to_heading, vel_err),
-                      rate_frd_radps, prev_action), dim=-1)
+    A NaN setpoint axis contributes a zero error, as in the numpy builder. Computed component-major
+    (``[k, N]``), where CPU torch is fastest."""
+    c, s = torch.cos(sp_yaw_rad), torch.sin(sp_yaw_rad)
+    rot = rotation_rows(quat.T).view(3, 3, -1)                          # [row, column, N]
+    att = torch.stack((c * rot[0] + s * rot[1], c * rot[1] - s * rot[0], rot[2])).view(9, -1)
+    pos_err = torch.nan_to_num(sp_pos_ned_m - pos_ned_m, nan=0.0).T
+    vel_err = torch.nan_to_num(sp_vel_ff_ned_mps - vel_ned_mps, nan=0.0).T
+    return torch.cat((att, _to_heading(c, s, pos_err), _to_heading(c, s, vel_err), rate_frd_radps.T,
+                      prev_action.T)).T.contiguous()
 
 
 #: the builders training can compute in torch, by the runtime's name
