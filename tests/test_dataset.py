@@ -251,9 +251,13 @@ def test_ulog_export_opens_in_pyulog_and_reads_back_as_the_flight(logs, tmp_path
     assert ds.flights[1]["run"]["params"][name] == pytest.approx(params[name], rel=1e-6)
     mine, theirs = ds.flight_slices()
     assert theirs.stop - theirs.start == mine.stop - mine.start
-    for column in QUAT + RATE + POS_VEL + IMU + MOTORS + SETPOINT:        # float32 in ULog
+    for column in QUAT + RATE + POS_VEL + IMU + SETPOINT:                 # float32 in ULog
         np.testing.assert_array_equal(ds.column(column)[theirs],
                                       ds.column(column)[mine].astype(np.float32).astype(np.float64), err_msg=column)
+    thrust = parsed.get_dataset("actuator_motors").data["control[0]"]      # PX4's normalised thrust: speed²
+    np.testing.assert_allclose(thrust, log.column("motor_0") ** 2, rtol=1e-6)
+    for column in MOTORS:                                                  # back to rotor-speed fractions
+        np.testing.assert_allclose(ds.column(column)[theirs], ds.column(column)[mine], rtol=1e-6, err_msg=column)
     np.testing.assert_array_equal(ds.column("armed")[theirs], ds.column("armed")[mine])
     assert 0 < ds.column("armed")[theirs].sum() < theirs.stop - theirs.start     # armed part of the flight
     assert np.all(np.isnan(ds.column("truth_pos_n_m")[theirs]))               # not a ULog topic of ours

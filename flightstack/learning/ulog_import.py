@@ -4,8 +4,8 @@ pyulog.
 The topics and fields are :mod:`flightstack.logs.ulog_topics`' (PX4's uORB names). One row per
 ``vehicle_attitude`` sample; every other column is its topic's latest sample at or before that row's
 timestamp (zero-order hold), NaN before the first. Quaternions come scalar-first and leave scalar-last,
-``arming_state`` becomes ``armed`` (1/0), ``actuator_motors.control[0..3]`` the four motor commands (PX4's
-motor numbering). A topic a log lacks leaves its columns out; the parameters at start are the flight's
+``arming_state`` becomes ``armed`` (1/0), ``actuator_motors.control[0..3]`` (normalised thrust) the four
+motor commands as fractions of top rotor speed, ``√thrust`` (PX4's motor numbering). A topic a log lacks leaves its columns out; the parameters at start are the flight's
 ``params``. A log cut mid-message (a power loss, a killed logger) or one pyulog finds damaged gives its
 intact messages and is flagged ``truncated``; a file that is not a ULog, or has no ``vehicle_attitude``,
 raises :class:`UlogError`.
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from flightstack.logs.ulog_topics import ARMING_STATE_ARMED, TOPICS
+from flightstack.logs.ulog_topics import ARMING_STATE_ARMED, TOPICS, motor_from_thrust
 
 BASE_TOPIC = "vehicle_attitude"
 HEADER_BYTES = 16
@@ -81,6 +81,8 @@ def read_ulog(path: str | os.PathLike) -> UlogFlight:
                 values = samples[key][order].astype(np.float64)
                 if topic.name == "vehicle_status":
                     values = (values == ARMING_STATE_ARMED).astype(np.float64)
+                elif topic.name == "actuator_motors":
+                    values = motor_from_thrust(values)
                 held = values[np.maximum(index, 0)]
                 held[index < 0] = np.nan
                 columns[column] = held

@@ -2,13 +2,17 @@
 ``flightstack log export --to ulog`` writes and what :mod:`flightstack.learning.ulog_import` reads.
 
 Field names, types and frames are PX4's (``msg/*.msg``): quaternions scalar-first FRD→NED, local position
-and setpoints NED in metres from the EKF origin, body rates and IMU in FRD, ``actuator_motors.control`` the
-normalised motor command 0..1 per motor (NaN: unused), ``vehicle_status.arming_state`` 2 when armed.
+and setpoints NED in metres from the EKF origin, body rates and IMU in FRD, ``actuator_motors.control`` each
+motor's normalised thrust 0..1 (NaN: unused), ``vehicle_status.arming_state`` 2 when armed. A flightstack
+motor command is a fraction of top rotor speed and thrust goes as speed², so ``control = motor²`` going out
+and ``motor = √control`` coming in (:func:`thrust_from_motor`, :func:`motor_from_thrust`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
 
 ARMING_STATE_ARMED = 2
 ARMING_STATE_DISARMED = 1
@@ -47,3 +51,13 @@ TOPICS: tuple[Topic, ...] = (
                                   Field("velocity", "float", 3, _vec("sp_vel", "ned", "mps")))),
     Topic("vehicle_status", (Field("arming_state", "uint8_t", 0, ("armed",)),)),
 )
+
+
+def thrust_from_motor(motor: np.ndarray) -> np.ndarray:
+    """flightstack motor commands (fraction of top rotor speed) → PX4 normalised thrust."""
+    return np.square(motor)
+
+
+def motor_from_thrust(thrust: np.ndarray) -> np.ndarray:
+    """PX4 normalised thrust (negative: reversed, not flown here; clipped to 0) → fraction of top rotor speed."""
+    return np.sqrt(np.clip(thrust, 0.0, 1.0))

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from flightstack.logs.ulog_topics import ARMING_STATE_ARMED, ARMING_STATE_DISARMED, TOPICS, Topic
+from flightstack.logs.ulog_topics import (ARMING_STATE_ARMED, ARMING_STATE_DISARMED, TOPICS, Topic,
+                                         thrust_from_motor)
 
 MAGIC = b"ULog\x01\x12\x35"
 VERSION = 1
@@ -77,6 +78,8 @@ def write_ulog(table: pa.Table, run: dict, path: str | os.PathLike) -> Path:
             values = np.stack([_column(table, c, n) for c in field.columns], axis=1)
             if topic.name == "vehicle_status":
                 values = np.where(values > 0.5, ARMING_STATE_ARMED, ARMING_STATE_DISARMED)
+            elif topic.name == "actuator_motors":
+                values = thrust_from_motor(values)
             out[field.name] = values if field.size else values[:, 0]
     header = MAGIC + struct.pack("<BQ", VERSION, int(t_us[0]) if n else 0)
     flags = _message(b"B", bytes(16) + struct.pack("<3Q", 0, 0, 0))
