@@ -2,11 +2,11 @@
 reader opens, or its estimator, sensor, motor, setpoint and arming columns as a PX4 ULog
 (:mod:`flightstack.logs.ulog_writer`; no events file beside it).
 
-The steps go to FILE (default ``LOG/flight.csv`` or ``LOG/flight.parquet``), the events beside it as
-``<stem>_events<suffix>``. CSV holds the values only, each written as the shortest decimal that reads back
-to the same number of its column's type (float64, float32 or integer; ``nan`` for a missing reading); Parquet also keeps the schema metadata
-(``flightstack.run``: seed, params, home, …). Exit codes: 0 written; 2 a log that cannot be read or a file
-that cannot be written.
+The steps go to FILE (default ``LOG/flight.csv``, ``.parquet`` or ``.ulg``), the events beside it as
+``<stem>_events<suffix>`` (CSV and Parquet). CSV holds the values only, each written as the shortest decimal
+that reads back to the same number of its column's type (float64, float32 or integer; ``nan`` for a missing
+reading); Parquet also keeps the schema metadata (``flightstack.run``: seed, params, home, …). Exit codes:
+0 written; 2 a log that cannot be read or a file that cannot be written.
 """
 
 from __future__ import annotations

@@ -14,13 +14,13 @@ in time order; a flight-log source's values are copied bit for bit. The schema m
                  ...]}
 
 ``run`` is the log's run metadata (seed, vehicle parameters ``params``, physics_dt_us, wind, ...; ``{}``
-for a tlog, ``{"params": ...}`` from a ULog's parameters). ``events`` is the log's events stream (mode changes, arming, failsafes, and the
-``Disturbance:`` events of :mod:`flightstack.logs.disturbances` that ``flightstack sysid`` leaves out),
-``t_us`` on the same clock as ``t_s``; ``[]`` for a tlog or a ULog. A killed or cut log contributes its intact rows
-and is reported as truncated; a source with no intact rows is reported and left out. A source that cannot
-be read raises :class:`DatasetError` naming it, before anything is written; the file is written to a
-temporary name and renamed, so ``out`` is either the whole new dataset or untouched. PX4 ULog is not
-read (no real ULog to test against).
+for a tlog, ``{"params": ...}`` from a ULog's parameters). ``events`` is the log's events stream (mode
+changes, arming, failsafes, and the ``Disturbance:`` events of :mod:`flightstack.logs.disturbances` that
+``flightstack sysid`` leaves out), ``t_us`` on the same clock as ``t_s``; ``[]`` for a tlog or a ULog. A
+killed or cut log contributes its intact rows and is reported as truncated; a source with no intact rows is
+reported and left out. A source that cannot be read raises :class:`DatasetError` naming it, before anything
+is written; the file is written to a temporary name and renamed, so ``out`` is either the whole new dataset
+or untouched.
 
 ``load_dataset(path)`` gives a :class:`Dataset` with ``.table``, ``.flights``, ``.column(name)`` and
 ``.flight_slices()``.
@@ -39,6 +39,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from flightstack.learning.resample import median_rate_hz
 from flightstack.logs.flight_log import FLIGHT_FILE, FlightLogError, read_flight_log
 
 FORMAT = "flightstack-dataset/1"
@@ -152,8 +153,7 @@ def _log_rate_hz(run: dict, table: pa.Table) -> float:
         return 1e6 / float(run["physics_dt_us"])
     if run.get("rate_hz"):
         return float(run["rate_hz"])
-    t_s = table.column(TIME_COLUMN).to_numpy()
-    return float(1.0 / np.median(np.diff(t_s))) if len(t_s) > 1 else float("nan")
+    return median_rate_hz(table.column(TIME_COLUMN).to_numpy())
 
 
 def _union_columns(flights: list[FlightData]) -> list[str]:

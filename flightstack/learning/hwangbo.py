@@ -41,8 +41,8 @@ ground truth (asymmetric, as the PPO here), and thousands of vehicles fly in one
 one quadrotor in real time; (e) with ``average_last = N`` the exported policy is the mean of the last N
 iterates' weights (tail averaging, as stochastic weight averaging does for SGD): each trust-region step
 still moves the policy by ``max_kl``, and the mean takes out that step-to-step scatter (on the hover task
-its vertical offset, which the runtime's setpoint trim then has less of to remove). The thesis (seed 002) never converged; ``bench/bench_training.py --compare``
-measures this one against PPO.
+its vertical offset, which the runtime's setpoint trim then has less of to remove). The thesis (seed 002)
+never converged; ``bench/bench_training.py --compare`` measures this one against PPO.
 
 Determinism: the seed and the config's thread count make the same weights (checked for one and two
 threads; ``max_wall_s``, a wall-clock stop for comparisons, gives up that guarantee). A checkpoint ends

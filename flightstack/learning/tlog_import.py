@@ -38,6 +38,7 @@ from pymavlink.dialects.v20 import ardupilotmega as m
 
 from flightstack.frames import GRAVITY_MPS2, quat_from_euler     # MAVLink's milli-g is of standard gravity
 from flightstack.copter.copter import MOTOR_OF_CHANNEL
+from flightstack.learning.resample import advancing, hold_latest, median_rate_hz
 from flightstack.mavlink.messages import PWM_MAX_US, PWM_MIN_US
 
 MOTOR_COUNT = 4
@@ -178,7 +179,7 @@ def read_tlog(path: str | os.PathLike, servo_order: Sequence[int] = MOTOR_OF_CHA
         raise TlogError(f"{path}: no ATTITUDE_QUATERNION or ATTITUDE message from system {vehicle[0]}")
     base = messages[base_type]
     t_s = np.array([msg.time_boot_ms * 1e-3 for _, msg in base])
-    keep = t_s > np.concatenate(([-np.inf], np.maximum.accumulate(t_s)[:-1]))     # time must advance
+    keep = advancing(t_s)
     stamps = np.array([stamp for stamp, _ in base])[keep]
     columns = {"t_s": t_s[keep]}
     for names, sources in _extractors(servo_order):
@@ -188,16 +189,11 @@ def read_tlog(path: str | os.PathLike, servo_order: Sequence[int] = MOTOR_OF_CHA
         held = _zero_order_hold(messages[found[0]], found[1], stamps, len(names))
         columns.update(zip(names, held.T))
     table = pa.table({name: pa.array(values, pa.float64()) for name, values in columns.items()})
-    rate_hz = float(1.0 / np.median(np.diff(columns["t_s"]))) if len(stamps) > 1 else math.nan
-    return TlogFlight(table, rate_hz, damaged, *vehicle)
+    return TlogFlight(table, median_rate_hz(columns["t_s"]), damaged, *vehicle)
 
 
 def _zero_order_hold(timed: list, convert: Callable, at_s: np.ndarray, width: int) -> np.ndarray:
     """Each row of ``at_s``: the converted values of the latest message at or before it; NaN before the first."""
-    timed = sorted(timed, key=lambda item: item[0])
     stamps = np.array([stamp for stamp, _ in timed])
     values = np.array([convert(msg) for _, msg in timed], dtype=float).reshape(len(timed), width)
-    index = np.searchsorted(stamps, at_s, side="right") - 1
-    held = values[np.maximum(index, 0)]
-    held[index < 0] = np.nan
-    return held
+    return hold_latest(stamps, values, at_s)

@@ -5,15 +5,14 @@ The topics and fields are :mod:`flightstack.logs.ulog_topics`' (PX4's uORB names
 ``vehicle_attitude`` sample; every other column is its topic's latest sample at or before that row's
 timestamp (zero-order hold), NaN before the first. Quaternions come scalar-first and leave scalar-last,
 ``arming_state`` becomes ``armed`` (1/0), ``actuator_motors.control[0..3]`` (normalised thrust) the four
-motor commands as fractions of top rotor speed, ``√thrust`` (PX4's motor numbering). A topic a log lacks leaves its columns out; the parameters at start are the flight's
-``params``. A log cut mid-message (a power loss, a killed logger) or one pyulog finds damaged gives its
-intact messages and is flagged ``truncated``; a file that is not a ULog, or has no ``vehicle_attitude``,
-raises :class:`UlogError`.
+motor commands as fractions of top rotor speed, ``√thrust`` (PX4's motor numbering). A topic a log lacks
+leaves its columns out; the parameters at start are the flight's ``params``. A log cut mid-message (a power
+loss, a killed logger) or one pyulog finds damaged gives its intact messages and is flagged ``truncated``; a
+file that is not a ULog, or has no ``vehicle_attitude``, raises :class:`UlogError`.
 """
 
 from __future__ import annotations
 
-import math
 import os
 import struct
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from flightstack.learning.resample import advancing, hold_latest, median_rate_hz
 from flightstack.logs.ulog_topics import ARMING_STATE_ARMED, TOPICS, motor_from_thrust
 
 BASE_TOPIC = "vehicle_attitude"
@@ -64,30 +64,28 @@ def read_ulog(path: str | os.PathLike) -> UlogFlight:
     if base is None or len(base["timestamp"]) == 0:
         raise UlogError(f"{path}: no {BASE_TOPIC} samples in it")
     stamps = base["timestamp"].astype(np.int64)
-    keep = stamps > np.concatenate(([-1], np.maximum.accumulate(stamps)[:-1]))     # time must advance
-    stamps = stamps[keep]
+    stamps = stamps[advancing(stamps)]
     columns: dict[str, np.ndarray] = {"t_s": stamps * 1e-6}
     for topic in TOPICS:
         samples = data.get((topic.name, 0))
         if samples is None or len(samples["timestamp"]) == 0:
             continue
-        order = np.argsort(samples["timestamp"], kind="stable")
-        index = np.searchsorted(samples["timestamp"][order].astype(np.int64), stamps, side="right") - 1
+        names, values = [], []
         for field in topic.fields:
             for i, column in enumerate(field.columns):
                 key = f"{field.name}[{i}]" if field.size else field.name
-                if not column or key not in samples:
-                    continue
-                values = samples[key][order].astype(np.float64)
-                if topic.name == "vehicle_status":
-                    values = (values == ARMING_STATE_ARMED).astype(np.float64)
-                elif topic.name == "actuator_motors":
-                    values = motor_from_thrust(values)
-                held = values[np.maximum(index, 0)]
-                held[index < 0] = np.nan
-                columns[column] = held
+                if column and key in samples:
+                    names.append(column)
+                    values.append(samples[key].astype(np.float64))
+        if not names:
+            continue
+        held = hold_latest(samples["timestamp"].astype(np.int64), np.stack(values, axis=1), stamps)
+        if topic.name == "vehicle_status":
+            held = np.where(np.isnan(held), np.nan, (held == ARMING_STATE_ARMED).astype(np.float64))
+        elif topic.name == "actuator_motors":
+            held = motor_from_thrust(held)
+        columns.update(zip(names, held.T))
     table = pa.table({name: pa.array(values, pa.float64()) for name, values in columns.items()})
-    rate_hz = float(1.0 / np.median(np.diff(columns["t_s"]))) if len(stamps) > 1 else math.nan
     params = {k: (int(v) if isinstance(v, (int, np.integer)) else float(v)) for k, v in ulog.initial_parameters.items()}
     truncated = bool(ulog.file_corruption) or ends_mid_message(path.read_bytes())
-    return UlogFlight(table, rate_hz, truncated, params)
+    return UlogFlight(table, median_rate_hz(columns["t_s"]), truncated, params)

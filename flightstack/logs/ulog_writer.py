@@ -66,11 +66,11 @@ def write_ulog(table: pa.Table, run: dict, path: str | os.PathLike) -> Path:
     path = Path(path)
     n = table.num_rows
     t_us = np.round(_column(table, "t_s", n) * 1e6).astype(np.uint64)
-    record = np.dtype([(t.name, _data_dtype(t)) for t in TOPICS])
-    rows = np.zeros(n, record)
-    for msg_id, topic in enumerate(TOPICS):
+    dtypes = [_data_dtype(t) for t in TOPICS]
+    rows = np.zeros(n, np.dtype([(t.name, d) for t, d in zip(TOPICS, dtypes)]))
+    for msg_id, (topic, dtype) in enumerate(zip(TOPICS, dtypes)):
         out = rows[topic.name]
-        out["size"] = _data_dtype(topic).itemsize - 3
+        out["size"] = dtype.itemsize - 3
         out["kind"] = ord("D")
         out["msg_id"] = msg_id
         out["timestamp"] = t_us
