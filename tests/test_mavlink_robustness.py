@@ -213,5 +213,8 @@ def test_flood_while_hovering_keeps_the_hover_and_the_answers():
         assert max(abs(a - alts[0]) for a in alts) < 0.3      # the hover is undisturbed (the height above
         assert abs(alts[0] - HOVER_M) < 0.6                   # home itself carries the estimate's error)
         assert stormy_s < calm_s + 0.05, (stormy_s, calm_s)
-        assert stormy["pace"] > 0.8 * calm["pace"], (stormy["pace"], calm["pace"])
+        # the pacer keeps sim time on wall time since the run began, so a calm span right after a stall runs
+        # faster than --speedup while it catches up; the pace the loop is held to is at most the speedup
+        held_pace = min(calm["pace"], 1.0)
+        assert stormy["pace"] > 0.8 * held_pace, (stormy["pace"], calm["pace"])
         assert sitl.endpoint.handler_errors == 0 and sitl.ap.mode.name == "GUIDED" and sitl.ap.armed
